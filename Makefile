@@ -1,0 +1,53 @@
+# The README's commands. Each target creates .venv/ with facesdk built in release mode
+# when it is missing or out of date, so a fresh clone needs nothing installed by hand.
+SHELL := /bin/bash
+PYTHON ?= python3
+VENV := .venv
+PY := $(VENV)/bin/python
+STAMP := $(VENV)/.facesdk-built
+RUST_SOURCES := Cargo.toml $(wildcard Cargo.lock) $(shell find crates -name '*.rs' -o -name Cargo.toml)
+OUT ?= out/demo
+
+.PHONY: install demo test test-slow lint rust-test bench clean
+
+install: $(STAMP)
+
+$(PY):
+	$(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install --quiet --upgrade pip
+	$(PY) -m pip install --quiet "maturin>=1.7,<2"
+
+# maturin installs the package and its runtime and dev dependencies into the venv.
+$(STAMP): $(PY) pyproject.toml $(RUST_SOURCES)
+	$(VENV)/bin/maturin develop --release --extras dev --quiet
+	touch $(STAMP)
+
+## Reconstruct the built-in sample subject: writes $(OUT)/reconstruction.json and overlays.
+demo: $(STAMP)
+	$(VENV)/bin/facesdk demo -o $(OUT)
+
+## Every check CI runs: Rust tests, clippy, rustfmt, ruff, mypy, stubtest and pytest.
+test: $(STAMP) rust-test lint
+	$(PY) -m pytest -q
+
+rust-test:
+	cargo fmt --all --check
+	cargo clippy --workspace --all-targets --quiet -- -D warnings
+	cargo test --workspace --quiet
+
+lint: $(STAMP)
+	$(VENV)/bin/ruff check python tests benches examples
+	$(VENV)/bin/ruff format --check python tests benches examples
+	$(VENV)/bin/mypy
+	$(VENV)/bin/python -m mypy.stubtest facesdk._core
+
+## Accuracy sweeps over many synthetic subjects.
+test-slow: $(STAMP)
+	$(PY) -m pytest -q -m slow
+
+## Side-by-side benchmarks (ours vs a peer in one process), printing ratios.
+bench: $(STAMP)
+	$(PY) -m pytest -q -m bench benches -s -p no:randomly
+
+clean:
+	rm -rf $(VENV) target out

@@ -1,0 +1,1 @@
+"""Makes ``tests`` and ``benches`` importable as packages from the repository root."""

@@ -1,0 +1,287 @@
+//! Python bindings of facesdk (`facesdk._core`): conversions of arrays and errors only.
+//! The logic lives in the other crates; do not add any here.
+
+use facesdk_recon::{Affine, BundleOptions, BundleProblem, BundleState, Mark, ReconError};
+use facesdk_rig::RigError;
+use glam::Vec3;
+use numpy::ndarray::{Array1, Array2, Array3};
+use numpy::{
+    IntoPyArray, PyArray1, PyArray2, PyArray3, PyReadonlyArray1, PyReadonlyArray2, PyReadonlyArray3,
+};
+use pyo3::create_exception;
+use pyo3::exceptions::PyException;
+use pyo3::prelude::*;
+
+create_exception!(
+    _core,
+    RigInputError,
+    PyException,
+    "Raised by the native rig for an invalid mesh; facesdk re-raises it as AdaptationError."
+);
+create_exception!(
+    _core,
+    ReconInputError,
+    PyException,
+    "Raised by the native reconstruction kernels for invalid arrays."
+);
+
+fn rig_err(err: RigError) -> PyErr {
+    RigInputError::new_err(err.to_string())
+}
+
+fn recon_err(err: ReconError) -> PyErr {
+    ReconInputError::new_err(err.to_string())
+}
+
+/// Rows of an (n, K) array as fixed-size arrays.
+fn rows<const K: usize, T: numpy::Element + Copy + Default>(
+    array: &PyReadonlyArray2<'_, T>,
+    name: &str,
+) -> PyResult<Vec<[T; K]>> {
+    let view = array.as_array();
+    if view.ncols() != K {
+        return Err(ReconInputError::new_err(format!(
+            "{name}: expected shape (n, {K}), got {:?}",
+            view.shape()
+        )));
+    }
+    Ok(view
+        .rows()
+        .into_iter()
+        .map(|r| {
+            let mut out = [T::default(); K];
+            for (o, v) in out.iter_mut().zip(r.iter()) {
+                *o = *v;
+            }
+            out
+        })
+        .collect())
+}
+
+/// Matrices of an (n, R, C) array.
+fn mats<const R: usize, const C: usize>(
+    array: &PyReadonlyArray3<'_, f64>,
+    name: &str,
+) -> PyResult<Vec<[[f64; C]; R]>> {
+    let view = array.as_array();
+    let shape = view.shape();
+    if shape[1] != R || shape[2] != C {
+        return Err(ReconInputError::new_err(format!(
+            "{name}: expected shape (n, {R}, {C}), got {shape:?}"
+        )));
+    }
+    Ok(view
+        .outer_iter()
+        .map(|m| {
+            let mut out = [[0.0; C]; R];
+            for (i, row) in out.iter_mut().enumerate() {
+                for (j, cell) in row.iter_mut().enumerate() {
+                    *cell = m[[i, j]];
+                }
+            }
+            out
+        })
+        .collect())
+}
+
+fn marks(
+    view: &PyReadonlyArray1<'_, u32>,
+    point: &PyReadonlyArray1<'_, u32>,
+) -> PyResult<Vec<Mark>> {
+    let (v, p) = (view.as_array(), point.as_array());
+    if v.len() != p.len() {
+        return Err(ReconInputError::new_err(format!(
+            "view and point must have the same length, got {} and {}",
+            v.len(),
+            p.len()
+        )));
+    }
+    Ok(v.iter()
+        .zip(p.iter())
+        .map(|(&view, &point)| Mark { view, point })
+        .collect())
+}
+
+fn to_array2<const K: usize>(rows: &[[f64; K]]) -> Array2<f64> {
+    Array2::from_shape_fn((rows.len(), K), |(i, j)| rows[i][j])
+}
+
+fn to_array3<const R: usize, const C: usize>(mats: &[[[f64; C]; R]]) -> Array3<f64> {
+    Array3::from_shape_fn((mats.len(), R, C), |(n, i, j)| mats[n][i][j])
+}
+
+/// Unit normal at every node of a control mesh (paper §2.3, step 1).
+#[pyfunction]
+fn control_normals<'py>(
+    py: Python<'py>,
+    vertices: PyReadonlyArray2<'py, f32>,
+    faces: PyReadonlyArray2<'py, u32>,
+) -> PyResult<Bound<'py, PyArray2<f32>>> {
+    let v: Vec<Vec3> = rows::<3, f32>(&vertices, "vertices")
+        .map_err(|e| RigInputError::new_err(e.to_string()))?
+        .into_iter()
+        .map(Vec3::from_array)
+        .collect();
+    let f = rows::<3, u32>(&faces, "faces").map_err(|e| RigInputError::new_err(e.to_string()))?;
+    let normals = py
+        .detach(|| facesdk_rig::control_normals(&v, &f))
+        .map_err(rig_err)?;
+    let out = Array2::from_shape_fn((normals.len(), 3), |(i, j)| normals[i][j]);
+    Ok(out.into_pyarray(py))
+}
+
+type OrthoOut<'py> = (
+    Bound<'py, PyArray3<f64>>,
+    Bound<'py, PyArray2<f64>>,
+    Bound<'py, PyArray2<f64>>,
+    Bound<'py, PyArray3<f64>>,
+    Bound<'py, PyArray2<f64>>,
+    Bound<'py, PyArray1<f64>>,
+);
+
+/// Step 1 of a pass of the paper's iteration: factor, upgrade, centre, split poses.
+#[pyfunction]
+#[pyo3(signature = (q, view, point, m, t, s, *, max_iterations, tolerance))]
+#[allow(clippy::too_many_arguments)]
+fn orthographic_step<'py>(
+    py: Python<'py>,
+    q: PyReadonlyArray2<'py, f64>,
+    view: PyReadonlyArray1<'py, u32>,
+    point: PyReadonlyArray1<'py, u32>,
+    m: PyReadonlyArray3<'py, f64>,
+    t: PyReadonlyArray2<'py, f64>,
+    s: PyReadonlyArray2<'py, f64>,
+    max_iterations: usize,
+    tolerance: f64,
+) -> PyResult<OrthoOut<'py>> {
+    let q = rows::<2, f64>(&q, "q")?;
+    let marks = marks(&view, &point)?;
+    let mut state = Affine {
+        m: mats::<2, 3>(&m, "m")?,
+        t: rows::<2, f64>(&t, "t")?,
+        s: rows::<3, f64>(&s, "s")?,
+    };
+    let step = py
+        .detach(|| {
+            facesdk_recon::orthographic_step(&q, &marks, &mut state, max_iterations, tolerance)
+        })
+        .map_err(recon_err)?;
+    Ok((
+        to_array3(&state.m).into_pyarray(py),
+        to_array2(&state.t).into_pyarray(py),
+        to_array2(&state.s).into_pyarray(py),
+        to_array3(&step.rotations).into_pyarray(py),
+        to_array2(&step.centroid).into_pyarray(py),
+        Array1::from(step.scale).into_pyarray(py),
+    ))
+}
+
+type EvalOut<'py> = (Bound<'py, PyArray1<f64>>, Bound<'py, PyArray1<f64>>, f64);
+
+/// Step 2 of a pass: distance ratios, rescaling factors and the reprojection error.
+#[pyfunction]
+#[allow(clippy::too_many_arguments)]
+fn perspective_eval<'py>(
+    py: Python<'py>,
+    p: PyReadonlyArray2<'py, f64>,
+    view: PyReadonlyArray1<'py, u32>,
+    point: PyReadonlyArray1<'py, u32>,
+    focal: PyReadonlyArray1<'py, f64>,
+    shape: PyReadonlyArray2<'py, f64>,
+    rotations: PyReadonlyArray3<'py, f64>,
+    centroid: PyReadonlyArray2<'py, f64>,
+) -> PyResult<EvalOut<'py>> {
+    let p = rows::<2, f64>(&p, "p")?;
+    let marks = marks(&view, &point)?;
+    let focal: Vec<f64> = focal.as_array().iter().copied().collect();
+    let shape = rows::<3, f64>(&shape, "shape")?;
+    let rotations = mats::<3, 3>(&rotations, "rotations")?;
+    let centroid = rows::<2, f64>(&centroid, "centroid")?;
+    let ev = facesdk_recon::perspective_eval(&p, &marks, &focal, &shape, &rotations, &centroid)
+        .map_err(recon_err)?;
+    Ok((
+        Array1::from(ev.lambda).into_pyarray(py),
+        Array1::from(ev.depth).into_pyarray(py),
+        ev.rms_px,
+    ))
+}
+
+type BundleOut<'py> = (
+    Bound<'py, PyArray3<f64>>,
+    Bound<'py, PyArray2<f64>>,
+    Bound<'py, PyArray2<f64>>,
+    Bound<'py, PyArray1<f64>>,
+    usize,
+    f64,
+    bool,
+);
+
+/// Cauchy-robust perspective bundle adjustment over poses, points and a shared focal.
+#[pyfunction]
+#[pyo3(signature = (
+    uv, view, point, principal, focal_free, rotations, translations, points, focal,
+    *, cauchy_scale, max_iterations, tolerance
+))]
+#[allow(clippy::too_many_arguments)]
+fn bundle_adjust<'py>(
+    py: Python<'py>,
+    uv: PyReadonlyArray2<'py, f64>,
+    view: PyReadonlyArray1<'py, u32>,
+    point: PyReadonlyArray1<'py, u32>,
+    principal: PyReadonlyArray2<'py, f64>,
+    focal_free: PyReadonlyArray1<'py, bool>,
+    rotations: PyReadonlyArray3<'py, f64>,
+    translations: PyReadonlyArray2<'py, f64>,
+    points: PyReadonlyArray2<'py, f64>,
+    focal: PyReadonlyArray1<'py, f64>,
+    cauchy_scale: f64,
+    max_iterations: usize,
+    tolerance: f64,
+) -> PyResult<BundleOut<'py>> {
+    let uv = rows::<2, f64>(&uv, "uv")?;
+    let marks = marks(&view, &point)?;
+    let principal = rows::<2, f64>(&principal, "principal")?;
+    let free: Vec<bool> = focal_free.as_array().iter().copied().collect();
+    let mut state = BundleState {
+        rotations: mats::<3, 3>(&rotations, "rotations")?,
+        translations: rows::<3, f64>(&translations, "translations")?,
+        points: rows::<3, f64>(&points, "points")?,
+        focal: focal.as_array().iter().copied().collect(),
+    };
+    let options = BundleOptions {
+        cauchy_scale,
+        max_iterations,
+        tolerance,
+    };
+    let problem = BundleProblem {
+        marks: &marks,
+        uv: &uv,
+        principal: &principal,
+        focal_free: &free,
+    };
+    let report = py
+        .detach(|| facesdk_recon::bundle_adjust(&problem, &mut state, &options))
+        .map_err(recon_err)?;
+    Ok((
+        to_array3(&state.rotations).into_pyarray(py),
+        to_array2(&state.translations).into_pyarray(py),
+        to_array2(&state.points).into_pyarray(py),
+        Array1::from(state.focal).into_pyarray(py),
+        report.iterations,
+        report.cost,
+        report.converged,
+    ))
+}
+
+/// The native core of facesdk.
+#[pymodule]
+fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add("__version__", env!("CARGO_PKG_VERSION"))?;
+    m.add("RigInputError", m.py().get_type::<RigInputError>())?;
+    m.add("ReconInputError", m.py().get_type::<ReconInputError>())?;
+    m.add_function(wrap_pyfunction!(control_normals, m)?)?;
+    m.add_function(wrap_pyfunction!(orthographic_step, m)?)?;
+    m.add_function(wrap_pyfunction!(perspective_eval, m)?)?;
+    m.add_function(wrap_pyfunction!(bundle_adjust, m)?)?;
+    Ok(())
+}

@@ -1,0 +1,58 @@
+"""facesdk: personalized, animatable 3-D faces from five photos.
+
+The public API; everything else is internal. Conventions (units, frames, landmark
+names) are in the README and docs/FORMATS.md.
+"""
+
+from __future__ import annotations
+
+from . import errors
+from ._core import __version__
+from .errors import (
+    AdaptationError,
+    ExportError,
+    FaceSdkError,
+    MarksError,
+    PackagingError,
+    PhotoError,
+    ReconstructionError,
+)
+from .landmarks import LANDMARKS, VIEWS
+from .marks import Subject, View, coverage_table, import_csv, import_labelme, load_marks, save_marks
+from .photos import PhotoInfo, load_photo, read_photo_info
+from .reconstruct import (
+    PaperOptions,
+    Reconstruction,
+    ViewPose,
+    load_reconstruction,
+    reconstruct,
+)
+
+__all__ = [
+    "LANDMARKS",
+    "VIEWS",
+    "AdaptationError",
+    "ExportError",
+    "FaceSdkError",
+    "MarksError",
+    "PackagingError",
+    "PaperOptions",
+    "PhotoError",
+    "PhotoInfo",
+    "Reconstruction",
+    "ReconstructionError",
+    "Subject",
+    "View",
+    "ViewPose",
+    "__version__",
+    "coverage_table",
+    "errors",
+    "import_csv",
+    "import_labelme",
+    "load_marks",
+    "load_photo",
+    "load_reconstruction",
+    "read_photo_info",
+    "reconstruct",
+    "save_marks",
+]

@@ -1,0 +1,565 @@
+"""The marks a user placed on the photos: ``marks.json`` version 1 (docs/FORMATS.md).
+
+:func:`load_marks` reads and validates a marks file (or a dict in the same format) into a
+:class:`Subject`. Every problem is a :class:`~facesdk.errors.MarksError` whose message
+names the file, the image and the field; nothing is guessed or silently repaired.
+Importers turn LabelMe JSON and ``view,landmark,x,y`` CSV into the same format.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import os
+from collections.abc import Iterable, Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from ._io import write_json_atomic
+from .errors import MarksError, PhotoError
+from .landmarks import LANDMARK_INDEX, LANDMARKS, VIEWS, closest_name
+from .photos import read_photo_info
+
+__all__ = [
+    "MIN_MARKS_PER_VIEW",
+    "MIN_VIEWS_PER_LANDMARK",
+    "Subject",
+    "View",
+    "coverage_table",
+    "import_csv",
+    "import_labelme",
+    "load_marks",
+    "save_marks",
+]
+
+MIN_MARKS_PER_VIEW = 4
+MIN_VIEWS_PER_LANDMARK = 2
+DEFAULT_IPD_MM = 63.0
+
+_TOP_KEYS = ("version", "subject", "ipd_mm", "images")
+_IMAGE_KEYS = ("view", "file", "width", "height", "focal_px", "marks")
+_PHOTO_SUFFIXES = (".jpg", ".jpeg", ".png", ".webp")
+
+
+@dataclass(frozen=True)
+class View:
+    """One photo and the marks on it.
+
+    Attributes
+    ----------
+    view : str
+        ``front``, ``forehead``, ``chin``, ``right``, ``left`` or ``extra``.
+    width, height : int
+        Photo size in pixels, as displayed.
+    marks : dict[str, tuple[float, float]]
+        Landmark name to ``(x, y)`` pixels, x right, y down, origin at the top-left
+        corner. Only visible landmarks are present.
+    file : Path or None
+        The photo, resolved against the marks file's folder.
+    focal_px : float or None
+        Focal length in pixels, from the marks file or the photo's EXIF; None when
+        unknown (the reconstruction then estimates it).
+    focal_source : str
+        ``"marks"``, ``"exif"`` or ``"unknown"``.
+    """
+
+    view: str
+    width: int
+    height: int
+    marks: dict[str, tuple[float, float]]
+    file: Path | None = None
+    focal_px: float | None = None
+    focal_source: str = "unknown"
+
+    def points(self) -> NDArray[np.float64]:
+        """(14, 2) float64 pixel coordinates in landmark order, NaN where not marked."""
+        out = np.full((len(LANDMARKS), 2), np.nan)
+        for name, xy in self.marks.items():
+            out[LANDMARK_INDEX[name]] = xy
+        return out
+
+
+@dataclass(frozen=True)
+class Subject:
+    """A person's photos and marks, validated.
+
+    Attributes
+    ----------
+    views : tuple[View, ...]
+    ipd_mm : float
+        Inter-pupillary distance that sets the model's real size.
+    name : str or None
+        The free-text ``subject`` field.
+    source : str
+        Where the marks came from (a path, or ``"<dict>"``), used in messages.
+    """
+
+    views: tuple[View, ...]
+    ipd_mm: float = DEFAULT_IPD_MM
+    name: str | None = None
+    source: str = "<dict>"
+    base_dir: Path = field(default_factory=Path.cwd)
+
+    def observations(self) -> NDArray[np.float64]:
+        """(F, 14, 2) float64 marks of every view, NaN where a landmark is not marked."""
+        return np.stack([v.points() for v in self.views])
+
+    def to_dict(self) -> dict[str, Any]:
+        """The ``marks.json`` document of this subject (file paths relative to base_dir)."""
+        images = []
+        for v in self.views:
+            entry: dict[str, Any] = {"view": v.view}
+            if v.file is not None:
+                entry["file"] = os.path.relpath(v.file, self.base_dir)
+            entry["width"], entry["height"] = v.width, v.height
+            if v.focal_source == "marks" and v.focal_px is not None:
+                entry["focal_px"] = v.focal_px
+            entry["marks"] = {n: list(v.marks[n]) for n in LANDMARKS if n in v.marks}
+            images.append(entry)
+        doc: dict[str, Any] = {"version": 1}
+        if self.name is not None:
+            doc["subject"] = self.name
+        doc["ipd_mm"] = self.ipd_mm
+        doc["images"] = images
+        return doc
+
+
+class _Where:
+    """Builds messages that name the file, the image and the field."""
+
+    def __init__(self, source: str) -> None:
+        self.source = source
+
+    def error(self, where: str, problem: str) -> MarksError:
+        return MarksError(
+            f"{self.source}: {where}: {problem}" if where else f"{self.source}: {problem}"
+        )
+
+
+def _image_label(index: int, view: object) -> str:
+    return f'images[{index}] (view "{view}")' if isinstance(view, str) else f"images[{index}]"
+
+
+def _is_number(x: object) -> bool:
+    return isinstance(x, (int, float)) and not isinstance(x, bool)
+
+
+def _unknown_keys(obj: Mapping[str, Any], allowed: tuple[str, ...]) -> list[str]:
+    return [k for k in obj if k not in allowed]
+
+
+def _suggest(name: str, choices: tuple[str, ...]) -> str:
+    close = closest_name(name, choices)
+    return f' (did you mean "{close}"?)' if close else f" (valid: {', '.join(choices)})"
+
+
+def _positive_number(value: object, where: str, what: str, w: _Where) -> float:
+    if not _is_number(value):
+        raise w.error(where, f"{what} must be a number, got {json.dumps(value)}")
+    x = float(value)  # type: ignore[arg-type]
+    if not math.isfinite(x):
+        raise w.error(where, f"{what} must be finite, got {value}")
+    if x <= 0:
+        raise w.error(where, f"{what} must be positive, got {value}")
+    return x
+
+
+def _parse_image(index: int, raw: object, base_dir: Path, w: _Where, *, check_photos: bool) -> View:
+    if not isinstance(raw, dict):
+        raise w.error(f"images[{index}]", "must be an object")
+    label = _image_label(index, raw.get("view"))
+    for key in _unknown_keys(raw, _IMAGE_KEYS):
+        raise w.error(f"{label}: {key}", "unknown key" + _suggest(key, _IMAGE_KEYS))
+    view = raw.get("view")
+    if view is None:
+        raise w.error(f"{label}: view", "missing (one of " + ", ".join(VIEWS) + ")")
+    if not isinstance(view, str) or view not in VIEWS:
+        raise w.error(
+            f"{label}: view", f"unknown view {json.dumps(view)}" + _suggest(str(view), VIEWS)
+        )
+
+    file: Path | None = None
+    info = None
+    if "file" in raw:
+        if not isinstance(raw["file"], str) or not raw["file"]:
+            raise w.error(f"{label}: file", "must be a non-empty string")
+        file = (base_dir / raw["file"]).resolve()
+        if check_photos:
+            try:
+                info = read_photo_info(file)
+            except PhotoError as exc:
+                raise w.error(f"{label}: file", str(exc)) from None
+
+    size: list[int] = []
+    for key in ("width", "height"):
+        value = raw.get(key)
+        if value is None:
+            if info is None:
+                raise w.error(
+                    f"{label}: {key}", "missing (required when there is no photo to read it from)"
+                )
+            size.append(info.width if key == "width" else info.height)
+            continue
+        if not isinstance(value, int) or isinstance(value, bool) or value <= 0:
+            raise w.error(f"{label}: {key}", f"must be a positive integer, got {json.dumps(value)}")
+        size.append(value)
+    width, height = size
+    if info is not None and (width, height) != (info.width, info.height):
+        raise w.error(
+            f"{label}: width/height",
+            f"{width}x{height} does not match the photo {info.path.name}, which is "
+            f"{info.width}x{info.height} as displayed (after EXIF orientation)",
+        )
+
+    focal: float | None = None
+    focal_source = "unknown"
+    if raw.get("focal_px") is not None:
+        focal = _positive_number(raw["focal_px"], f"{label}: focal_px", "focal_px", w)
+        focal_source = "marks"
+    elif info is not None and info.focal_px is not None:
+        focal, focal_source = info.focal_px, "exif"
+
+    marks_raw = raw.get("marks")
+    if marks_raw is None:
+        raise w.error(f"{label}: marks", "missing")
+    if not isinstance(marks_raw, dict):
+        raise w.error(f"{label}: marks", "must be an object mapping landmark names to [x, y]")
+    marks: dict[str, tuple[float, float]] = {}
+    for name, xy in marks_raw.items():
+        where = f"{label}: marks.{name}"
+        if name not in LANDMARK_INDEX:
+            raise w.error(where, "unknown landmark" + _suggest(name, LANDMARKS))
+        if not isinstance(xy, list) or len(xy) != 2 or not all(_is_number(c) for c in xy):
+            raise w.error(where, f"must be [x, y] with two numbers, got {json.dumps(xy)}")
+        x, y = float(xy[0]), float(xy[1])
+        if not (math.isfinite(x) and math.isfinite(y)):
+            raise w.error(where, f"non-finite coordinate {xy}")
+        if not (0.0 <= x <= width and 0.0 <= y <= height):
+            raise w.error(where, f"[{x:g}, {y:g}] is outside the {width}x{height} image")
+        marks[name] = (x, y)
+    if len(marks) < MIN_MARKS_PER_VIEW:
+        raise w.error(
+            f"{label}: marks",
+            f"only {len(marks)} landmark(s) marked; a photo needs at least {MIN_MARKS_PER_VIEW}",
+        )
+    return View(view, width, height, marks, file, focal, focal_source)
+
+
+def _parse(doc: object, source: str, base_dir: Path, *, check_photos: bool) -> Subject:
+    w = _Where(source)
+    if not isinstance(doc, dict):
+        raise w.error("", "the document must be a JSON object")
+    for key in _unknown_keys(doc, _TOP_KEYS):
+        raise w.error(key, "unknown key" + _suggest(key, _TOP_KEYS))
+    if "version" not in doc:
+        raise w.error("version", "missing (this reader understands version 1)")
+    version = doc["version"]
+    if not isinstance(version, int) or isinstance(version, bool) or version != 1:
+        raise w.error(
+            "version", f"unsupported version {json.dumps(version)} (this reader understands 1)"
+        )
+    name = doc.get("subject")
+    if name is not None and not isinstance(name, str):
+        raise w.error("subject", "must be a string")
+    ipd = DEFAULT_IPD_MM
+    if doc.get("ipd_mm") is not None:
+        ipd = _positive_number(doc["ipd_mm"], "ipd_mm", "ipd_mm", w)
+        if not 30.0 <= ipd <= 100.0:
+            raise w.error("ipd_mm", f"{ipd:g} mm is not a human inter-pupillary distance (30-100)")
+    images = doc.get("images")
+    if images is None:
+        raise w.error("images", "missing")
+    if not isinstance(images, list):
+        raise w.error("images", "must be a list")
+    if len(images) < 2:
+        raise w.error(
+            "images", f"{len(images)} image(s); at least 2 are needed (the method uses 5)"
+        )
+    views = [
+        _parse_image(i, raw, base_dir, w, check_photos=check_photos) for i, raw in enumerate(images)
+    ]
+    seen: dict[str, int] = {}
+    for i, v in enumerate(views):
+        if v.view != "extra" and v.view in seen:
+            raise w.error(
+                f"{_image_label(i, v.view)}: view",
+                f'duplicated view "{v.view}" (also images[{seen[v.view]}])',
+            )
+        seen[v.view] = i
+    for name_ in LANDMARKS:
+        where_seen = [v.view for v in views if name_ in v.marks]
+        if len(where_seen) < MIN_VIEWS_PER_LANDMARK:
+            seen_text = f"only in {where_seen[0]}" if where_seen else "in no photo"
+            raise w.error(
+                f"landmark {name_}",
+                f"marked {seen_text}; every landmark must be marked in at least "
+                f"{MIN_VIEWS_PER_LANDMARK} photos",
+            )
+    return Subject(tuple(views), ipd, name, source, base_dir)
+
+
+def load_marks(
+    source: str | os.PathLike[str] | Mapping[str, Any],
+    *,
+    base_dir: str | os.PathLike[str] | None = None,
+    check_photos: bool = True,
+) -> Subject:
+    """Read and validate a ``marks.json`` (a path) or a dict in the same format.
+
+    Parameters
+    ----------
+    source
+        Path of a marks file, or the parsed document.
+    base_dir
+        Folder that relative ``file`` paths are resolved against; defaults to the marks
+        file's folder (or the current folder for a dict).
+    check_photos
+        Read the header of every listed photo (existence, size, EXIF focal). Turn off to
+        reconstruct from marks whose photos are elsewhere; then ``width`` and
+        ``height`` are required.
+
+    Raises
+    ------
+    MarksError
+        Naming the file, the image and the field.
+    """
+    if isinstance(source, Mapping):
+        base = Path(base_dir) if base_dir is not None else Path.cwd()
+        return _parse(dict(source), "<dict>", base, check_photos=check_photos)
+    path = Path(source)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise MarksError(f"{path}: marks file not found") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise MarksError(f"{path}: cannot be read ({exc})") from None
+    try:
+        doc = json.loads(text, parse_constant=_reject_constant)
+    except json.JSONDecodeError as exc:
+        raise MarksError(
+            f"{path}: invalid JSON at line {exc.lineno}, column {exc.colno}: {exc.msg}"
+        ) from None
+    except ValueError as exc:
+        raise MarksError(f"{path}: {exc}") from None
+    base = Path(base_dir) if base_dir is not None else path.parent
+    return _parse(doc, str(path), base, check_photos=check_photos)
+
+
+def _reject_constant(name: str) -> float:
+    raise ValueError(f"non-finite number {name} is not allowed")
+
+
+def save_marks(subject: Subject, path: str | os.PathLike[str]) -> Path:
+    """Write ``subject`` as ``marks.json`` version 1 (atomically)."""
+    target = Path(path)
+    rebased = Subject(
+        subject.views, subject.ipd_mm, subject.name, str(target), target.parent.resolve()
+    )
+    return write_json_atomic(target, rebased.to_dict())
+
+
+# ---------------------------------------------------------------------------- importers
+
+
+def _view_from_name(name: str) -> str | None:
+    stem = Path(name).stem.lower()
+    return stem if stem in VIEWS[:-1] else None
+
+
+def _find_photo(folder: Path, stem: str) -> Path | None:
+    for suffix in _PHOTO_SUFFIXES:
+        for candidate in (folder / f"{stem}{suffix}", folder / f"{stem}{suffix.upper()}"):
+            if candidate.is_file():
+                return candidate
+    return None
+
+
+def import_labelme(
+    files: Mapping[str, str | os.PathLike[str]] | Iterable[str | os.PathLike[str]],
+    *,
+    ipd_mm: float | None = None,
+) -> dict[str, Any]:
+    """Build a marks document from LabelMe JSON files, one per photo.
+
+    ``files`` maps view names to LabelMe files, or lists files whose name (or whose
+    ``imagePath``) is a view name such as ``front.json``. Point shapes labelled with
+    landmark names become marks; other shapes are ignored. Returns the document
+    (validate it with :func:`load_marks`).
+    """
+    items: list[tuple[str | None, Path]]
+    if isinstance(files, Mapping):
+        items = [(view, Path(p)) for view, p in files.items()]
+    else:
+        items = [(None, Path(p)) for p in files]
+    images = []
+    for view, path in items:
+        try:
+            doc = json.loads(path.read_text(encoding="utf-8"))
+        except FileNotFoundError:
+            raise MarksError(f"{path}: LabelMe file not found") from None
+        except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+            raise MarksError(f"{path}: not a LabelMe JSON file ({exc})") from None
+        if not isinstance(doc, dict) or not isinstance(doc.get("shapes"), list):
+            raise MarksError(f"{path}: shapes: missing; not a LabelMe JSON file")
+        image_path = doc.get("imagePath")
+        if view is None:
+            view = _view_from_name(path.name) or (
+                _view_from_name(image_path) if isinstance(image_path, str) else None
+            )
+        if view is None or view not in VIEWS:
+            raise MarksError(
+                f"{path}: cannot tell which view this is; name it front.json, right.json, ... "
+                "or pass VIEW=FILE"
+            )
+        marks: dict[str, list[float]] = {}
+        for k, shape in enumerate(doc["shapes"]):
+            if not isinstance(shape, dict) or shape.get("shape_type", "point") != "point":
+                continue
+            label = shape.get("label")
+            where = f"{path}: shapes[{k}]"
+            if not isinstance(label, str) or label not in LANDMARK_INDEX:
+                raise MarksError(
+                    f"{where}: label: unknown landmark {json.dumps(label)}"
+                    + _suggest(str(label), LANDMARKS)
+                )
+            pts = shape.get("points")
+            if not (
+                isinstance(pts, list)
+                and len(pts) == 1
+                and isinstance(pts[0], list)
+                and len(pts[0]) == 2
+            ):
+                raise MarksError(f"{where}: points: a point shape needs exactly one [x, y]")
+            if label in marks:
+                raise MarksError(f"{where}: label: {label} is marked twice in this photo")
+            marks[label] = [pts[0][0], pts[0][1]]
+        entry: dict[str, Any] = {"view": view}
+        if isinstance(image_path, str) and image_path:
+            photo = (path.parent / image_path).resolve()
+            if photo.is_file():
+                entry["file"] = str(photo)
+        for key, src in (("width", "imageWidth"), ("height", "imageHeight")):
+            if src in doc:
+                entry[key] = doc[src]
+        entry["marks"] = marks
+        images.append(entry)
+    out: dict[str, Any] = {"version": 1}
+    if ipd_mm is not None:
+        out["ipd_mm"] = ipd_mm
+    out["images"] = images
+    return out
+
+
+def import_csv(
+    path: str | os.PathLike[str],
+    *,
+    photos: Mapping[str, str | os.PathLike[str]] | None = None,
+    sizes: Mapping[str, tuple[int, int]] | None = None,
+    ipd_mm: float | None = None,
+) -> dict[str, Any]:
+    """Build a marks document from a CSV with the header ``view,landmark,x,y``.
+
+    A CSV carries no image size, so each view needs a photo (``photos[view]``, or a file
+    named ``VIEW.jpg``/``.png``/``.webp`` beside the CSV) or a size (``sizes[view] =
+    (width, height)``).
+    """
+    p = Path(path)
+    try:
+        text = p.read_text(encoding="utf-8-sig")
+    except FileNotFoundError:
+        raise MarksError(f"{p}: CSV file not found") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise MarksError(f"{p}: cannot be read ({exc})") from None
+    reader = csv.reader(text.splitlines())
+    header = next(reader, None)
+    if header is None or [h.strip().lower() for h in header] != ["view", "landmark", "x", "y"]:
+        raise MarksError(f"{p}: line 1: the header must be exactly view,landmark,x,y")
+    per_view: dict[str, dict[str, list[float]]] = {}
+    for lineno, row in enumerate(reader, start=2):
+        if not row or all(not c.strip() for c in row):
+            continue
+        if len(row) != 4:
+            raise MarksError(f"{p}: line {lineno}: expected 4 columns, got {len(row)}")
+        view, name, xs, ys = (c.strip() for c in row)
+        if view not in VIEWS:
+            raise MarksError(
+                f"{p}: line {lineno}: view: unknown view {view!r}" + _suggest(view, VIEWS)
+            )
+        if view == "extra":
+            raise MarksError(f"{p}: line {lineno}: view: extra views cannot be told apart in CSV")
+        if name not in LANDMARK_INDEX:
+            raise MarksError(
+                f"{p}: line {lineno}: landmark: unknown landmark {name!r}"
+                + _suggest(name, LANDMARKS)
+            )
+        try:
+            x, y = float(xs), float(ys)
+        except ValueError:
+            raise MarksError(f"{p}: line {lineno}: x/y: not numbers ({xs!r}, {ys!r})") from None
+        marks = per_view.setdefault(view, {})
+        if name in marks:
+            raise MarksError(f"{p}: line {lineno}: landmark: {name} appears twice for view {view}")
+        marks[name] = [x, y]
+    images = []
+    for view, marks in per_view.items():
+        entry: dict[str, Any] = {"view": view}
+        photo = Path(photos[view]) if photos and view in photos else _find_photo(p.parent, view)
+        if photo is not None:
+            entry["file"] = str(photo.resolve())
+        elif sizes and view in sizes:
+            entry["width"], entry["height"] = sizes[view]
+        else:
+            raise MarksError(
+                f"{p}: view {view}: no photo {view}.jpg beside the CSV and no size given; "
+                "pass --photo VIEW=FILE or --size VIEW=WIDTHxHEIGHT"
+            )
+        entry["marks"] = marks
+        images.append(entry)
+    out: dict[str, Any] = {"version": 1}
+    if ipd_mm is not None:
+        out["ipd_mm"] = ipd_mm
+    out["images"] = images
+    return out
+
+
+def coverage_table(subject: Subject) -> str:
+    """A text table: which landmark is marked in which view, and what is missing."""
+    headers = [v.view for v in subject.views]
+    width = max(len(n) for n in LANDMARKS)
+    cols = [max(len(h), 3) for h in headers]
+    lines = [
+        "landmark".ljust(width)
+        + "  "
+        + "  ".join(h.ljust(c) for h, c in zip(headers, cols, strict=True))
+        + "  views"
+    ]
+    for name in LANDMARKS:
+        cells = ["x" if name in v.marks else "-" for v in subject.views]
+        count = sum(c == "x" for c in cells)
+        lines.append(
+            name.ljust(width)
+            + "  "
+            + "  ".join(c.ljust(w) for c, w in zip(cells, cols, strict=True))
+            + f"  {count}"
+        )
+    counts = [len(v.marks) for v in subject.views]
+    lines.append(
+        "marks".ljust(width)
+        + "  "
+        + "  ".join(str(n).ljust(w) for n, w in zip(counts, cols, strict=True))
+    )
+    missing = [
+        f"{v.view}: {', '.join(n for n in LANDMARKS if n not in v.marks)}"
+        for v in subject.views
+        if len(v.marks) < len(LANDMARKS)
+    ]
+    if missing:
+        lines.append("")
+        lines.append("not marked (treated as not visible):")
+        lines.extend(f"  {m}" for m in missing)
+    return "\n".join(lines)

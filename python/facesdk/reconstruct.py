@@ -1,0 +1,726 @@
+"""3-D feature points and camera poses from marked photos (Erdem, §2.1).
+
+The paper's iteration, with the readings of docs/PAPER-NOTES.md:
+
+1. Factor the (rescaled) measurements under orthography with missing marks,
+   ``q ≈ M S + t``, with the translation estimated jointly (alternating least squares),
+   then upgrade to a metric shape with the scaled-orthographic constraints.
+2. Compute the distance ratio ``λ^f`` of every photo from the perspective equations.
+3. Rescale the original measurements, ``p ← p (λ^f + S·K^f)``, which makes them
+   orthographic in the unknowns, and repeat, up to 50 times or until the RMS error is
+   under 1 px. The best iterate is kept.
+
+Orthography cannot tell a shape from its mirror in depth; the perspective terms can, so
+both branches are iterated and the one with the lower perspective error is kept.
+
+facesdk then refines the result by minimising the perspective reprojection error over
+all poses, points and (when unknown) a shared focal length, with Levenberg–Marquardt,
+analytic Jacobians and a Cauchy loss so that one mis-click does not drag the rest. The
+result is expressed in the head frame (metres, +Y up, +Z out of the face, +X to the
+person's left), centred on the 14 points and scaled by the inter-pupillary distance.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from . import _core
+from ._io import write_json_atomic
+from .errors import ReconstructionError
+from .landmarks import LANDMARK_INDEX, LANDMARKS
+from .anthropometry import mean_head_points
+from .marks import Subject, load_marks
+
+__all__ = [
+    "PaperOptions",
+    "Reconstruction",
+    "ViewPose",
+    "head_frame",
+    "load_reconstruction",
+    "reconstruct",
+]
+
+Array = NDArray[np.float64]
+_N = len(LANDMARKS)
+_MIRROR = np.diag([1.0, 1.0, -1.0])
+_RP, _LP = LANDMARK_INDEX["right_pupil"], LANDMARK_INDEX["left_pupil"]
+_PAIRS = [
+    (LANDMARK_INDEX[f"right_{p}"], LANDMARK_INDEX[f"left_{p}"])
+    for p in ("pupil", "eyebrow_inner", "nose_corner", "ear_top", "ear_bottom", "lip_corner")
+]
+#: Median of the norm of a 2-D standard normal vector, sqrt(2 ln 2).
+_RAYLEIGH_MEDIAN = math.sqrt(2.0 * math.log(2.0))
+
+
+@dataclass(frozen=True)
+class PaperOptions:
+    """Settings of the paper's iteration (§2.1, step 4) and of the refinement.
+
+    Attributes
+    ----------
+    max_iterations : int
+        The paper's "predetermined number of iterations" (50).
+    threshold_px : float
+        Stop when the RMS reprojection error is below this (the paper's 1 pixel).
+    stall_tolerance : float
+        Also stop when an iteration improves the error by less than this fraction: the
+        iteration has reached its fixed point, and more passes change nothing.
+    robust_scale : float
+        The Cauchy loss scale, in multiples of the robust noise estimate.
+    suspect_factor : float
+        A mark is suspect when its residual exceeds this many times the robust noise
+        estimate (and ``suspect_min_px``).
+    suspect_min_px : float
+    """
+
+    max_iterations: int = 50
+    threshold_px: float = 1.0
+    stall_tolerance: float = 1e-3
+    robust_scale: float = 3.0
+    suspect_factor: float = 4.5
+    suspect_min_px: float = 3.0
+
+
+@dataclass(frozen=True)
+class ViewPose:
+    """The camera of one photo: ``X_cam = rotation @ X_head + translation``.
+
+    Camera frame x right, y down, z forward; ``u = focal_px * x / z + width / 2``,
+    ``v = focal_px * y / z + height / 2``.
+    """
+
+    view: str
+    width: int
+    height: int
+    rotation: Array
+    translation: Array
+    focal_px: float
+    focal_estimated: bool
+    residuals_px: dict[str, float]
+
+    @property
+    def rms_px(self) -> float:
+        """RMS of this photo's reprojection errors (pixels)."""
+        r = np.array(list(self.residuals_px.values()))
+        return float(np.sqrt(np.mean(r**2))) if r.size else 0.0
+
+    def project(self, points: Array) -> Array:
+        """Pixel positions (n, 2) of head-frame points (n, 3) in this photo."""
+        cam = np.asarray(points, dtype=np.float64) @ self.rotation.T + self.translation
+        uv = self.focal_px * cam[:, :2] / cam[:, 2:3]
+        return uv + np.array([self.width / 2.0, self.height / 2.0])
+
+
+@dataclass(frozen=True)
+class Reconstruction:
+    """The 14 feature points in metres and the pose and focal length of every photo.
+
+    Attributes
+    ----------
+    points : (14, 3) float64
+        Head frame, origin at the centroid of the 14 points, scaled by ``ipd_mm``.
+    views : tuple[ViewPose, ...]
+    rms_px : float
+        RMS over all visible marks of the reprojection error (pixels).
+    iterations : int
+        Iterations of the paper's method that were run.
+    converged : bool
+    refined : bool
+        Whether the Levenberg–Marquardt refinement ran.
+    refine_iterations : int
+    paper_rms_px : float
+        RMS error of the paper's method alone, before refinement.
+    suspect_marks : list of dict
+        ``{"view", "landmark", "residual_px"}``, worst first.
+    """
+
+    points: Array
+    views: tuple[ViewPose, ...]
+    rms_px: float
+    iterations: int
+    converged: bool
+    refined: bool
+    refine_iterations: int
+    paper_rms_px: float
+    suspect_marks: list[dict[str, Any]] = field(default_factory=list)
+    ipd_mm: float = 63.0
+
+    def point(self, name: str) -> Array:
+        """The 3-D position of one landmark."""
+        return self.points[LANDMARK_INDEX[name]]
+
+    def to_dict(self) -> dict[str, Any]:
+        """The ``reconstruction.json`` document (version 1)."""
+
+        def r(x: float, nd: int = 6) -> float:
+            return round(float(x), nd)
+
+        return {
+            "version": 1,
+            "units": "m",
+            "ipd_mm": r(self.ipd_mm, 4),
+            "points": {n: [r(c, 7) for c in self.points[i]] for i, n in enumerate(LANDMARKS)},
+            "views": [
+                {
+                    "view": v.view,
+                    "width": v.width,
+                    "height": v.height,
+                    "rotation": [[r(c, 9) for c in row] for row in v.rotation],
+                    "translation": [r(c, 7) for c in v.translation],
+                    "focal_px": r(v.focal_px, 3),
+                    "focal_estimated": v.focal_estimated,
+                    "rms_px": r(v.rms_px, 3),
+                    "residuals_px": {k: r(e, 3) for k, e in v.residuals_px.items()},
+                }
+                for v in self.views
+            ],
+            "rms_px": r(self.rms_px, 3),
+            "paper_rms_px": r(self.paper_rms_px, 3),
+            "iterations": self.iterations,
+            "refined": self.refined,
+            "refine_iterations": self.refine_iterations,
+            "converged": self.converged,
+            "suspect_marks": [
+                {
+                    "view": s["view"],
+                    "landmark": s["landmark"],
+                    "residual_px": r(s["residual_px"], 2),
+                }
+                for s in self.suspect_marks
+            ],
+        }
+
+    def save(self, path: str | os.PathLike[str]) -> Path:
+        """Write ``reconstruction.json`` atomically."""
+        return write_json_atomic(path, self.to_dict())
+
+    @classmethod
+    def from_dict(cls, doc: Mapping[str, Any]) -> Reconstruction:
+        """Read back a document written by :meth:`to_dict`."""
+        try:
+            if doc["version"] != 1:
+                raise ReconstructionError(f"unsupported reconstruction version {doc['version']}")
+            points = np.array([doc["points"][n] for n in LANDMARKS], dtype=np.float64)
+            views = tuple(
+                ViewPose(
+                    v["view"],
+                    int(v["width"]),
+                    int(v["height"]),
+                    np.array(v["rotation"], dtype=np.float64),
+                    np.array(v["translation"], dtype=np.float64),
+                    float(v["focal_px"]),
+                    bool(v["focal_estimated"]),
+                    {k: float(e) for k, e in v["residuals_px"].items()},
+                )
+                for v in doc["views"]
+            )
+            return cls(
+                points,
+                views,
+                float(doc["rms_px"]),
+                int(doc["iterations"]),
+                bool(doc["converged"]),
+                bool(doc.get("refined", False)),
+                int(doc.get("refine_iterations", 0)),
+                float(doc.get("paper_rms_px", doc["rms_px"])),
+                list(doc.get("suspect_marks", [])),
+                float(doc.get("ipd_mm", 63.0)),
+            )
+        except (KeyError, TypeError, ValueError) as exc:
+            raise ReconstructionError(f"not a reconstruction document: {exc!r}") from None
+
+
+def load_reconstruction(path: str | os.PathLike[str]) -> Reconstruction:
+    """Read a ``reconstruction.json``."""
+    import json
+
+    p = Path(path)
+    try:
+        return Reconstruction.from_dict(json.loads(p.read_text(encoding="utf-8")))
+    except (OSError, json.JSONDecodeError) as exc:
+        raise ReconstructionError(f"{p}: cannot be read ({exc})") from None
+    except ReconstructionError as exc:
+        raise ReconstructionError(f"{p}: {exc}") from None
+
+
+# --------------------------------------------------------------------- small helpers
+
+
+def _cross(a: Array, b: Array) -> Array:
+    """Row-wise cross product of (..., 3) arrays (np.cross is slow on small arrays)."""
+    out = np.empty(np.broadcast_shapes(a.shape, b.shape))
+    out[..., 0] = a[..., 1] * b[..., 2] - a[..., 2] * b[..., 1]
+    out[..., 1] = a[..., 2] * b[..., 0] - a[..., 0] * b[..., 2]
+    out[..., 2] = a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0]
+    return out
+
+
+def _with_third_row(R2: Array) -> Array:
+    """(F, 2, 3) orthonormal rows I, J -> (F, 3, 3) rotations with K = I × J."""
+    out: Array = np.concatenate([R2, _cross(R2[:, 0], R2[:, 1])[:, None, :]], axis=1)
+    return out
+
+
+def head_frame(points: Array) -> Array:
+    """Rotation (3, 3) whose rows are the head axes, expressed in the points' frame.
+
+    +X runs from the person's right to left (the mean of the six left-minus-right
+    pairs), +Y from the lip centre to the eyebrow mid-point made orthogonal to X (the
+    vector v of §2.2), +Z = X × Y out of the face.
+    """
+    x = sum(points[lft] - points[rgt] for rgt, lft in _PAIRS)
+    x = x / np.linalg.norm(x)
+    brow = 0.5 * (
+        points[LANDMARK_INDEX["right_eyebrow_inner"]] + points[LANDMARK_INDEX["left_eyebrow_inner"]]
+    )
+    y = brow - points[LANDMARK_INDEX["lip_center"]]
+    y = y - x * (x @ y)
+    y = y / np.linalg.norm(y)
+    return np.stack([x, y, _cross(x, y)])
+
+
+def _nose_in_front(points: Array) -> bool:
+    """Whether the nose tip is in front of the ears: false for a depth-mirrored shape."""
+    h = head_frame(points)
+    ears = [
+        LANDMARK_INDEX[n]
+        for n in ("right_ear_top", "left_ear_top", "right_ear_bottom", "left_ear_bottom")
+    ]
+    z_nose = h[2] @ points[LANDMARK_INDEX["nose_tip"]]
+    z_ears = float(np.mean(points[ears] @ h[2]))
+    return bool(z_nose > z_ears)
+
+
+# --------------------------------------------------------- the paper's iteration (§2.1)
+
+
+@dataclass
+class _Marks:
+    """The visible marks, flattened: mark k is landmark ``ni[k]`` in photo ``fi[k]``."""
+
+    fi: NDArray[np.intp]
+    ni: NDArray[np.intp]
+    view: NDArray[np.uint32]
+    point: NDArray[np.uint32]
+
+
+@dataclass
+class _Affine:
+    """q ≈ M S + t for every photo: M (F, 2, 3), S (N, 3), t (F, 2)."""
+
+    M: Array
+    S: Array
+    t: Array
+
+
+@dataclass
+class _PaperState:
+    """One iterate: equation (1) with shape S, rotations R (rows I, J, K), c and λ."""
+
+    S: Array  # (N, 3)
+    R: Array  # (F, 3, 3)
+    c: Array  # (F, 2)
+    lam: Array  # (F,)
+    depth: Array  # (V,) λ^f + S_n·K^f, the factor of step 3
+    err: float  # RMS reprojection error, pixels
+    affine: _Affine
+
+
+def _affine_init(q: Array, mk: _Marks, n_views: int) -> _Affine:
+    """A start for the factorization: the mean head of :mod:`facesdk.anthropometry`.
+
+    Every human face is an affine image of the mean one to within millimetres, so the
+    motion fitted to it (a linear solve per photo) starts the factorization near its
+    solution whatever marks are missing.
+    """
+    S = mean_head_points()
+    S = S / np.sqrt(np.mean(np.sum(S**2, axis=1)))
+    mask = np.zeros((n_views, S.shape[0]))
+    mask[mk.fi, mk.ni] = 1.0
+    qf = np.zeros((n_views, S.shape[0], 2))
+    qf[mk.fi, mk.ni] = q
+    S1 = np.concatenate([S, np.ones((S.shape[0], 1))], axis=1)
+    G = np.einsum("fn,ni,nj->fij", mask, S1, S1)
+    H = np.einsum("fni,nj->fij", qf, S1)
+    X = np.linalg.solve(G, H.transpose(0, 2, 1)).transpose(0, 2, 1)
+    return _Affine(X[:, :, :3], S, X[:, :, 3])
+
+
+def _step(
+    p: Array,
+    q: Array,
+    mk: _Marks,
+    focal: Array,
+    start: _Affine,
+    *,
+    iterations: int,
+    tolerance: float,
+) -> _PaperState:
+    """Steps 1 and 2 of a pass, in the native kernels of ``facesdk-recon``.
+
+    Step 1 factors the rescaled measurements q under orthography with missing marks
+    (the translation estimated with the motion) and upgrades to a metric shape; step 2
+    computes λ^f from the original measurements p, and with it the rescaling factors
+    and the perspective error.
+    """
+    try:
+        M, t, S, R, c, _scale = _core.orthographic_step(
+            q,
+            mk.view,
+            mk.point,
+            start.M,
+            start.t,
+            start.S,
+            max_iterations=iterations,
+            tolerance=tolerance,
+        )
+        lam, depth, err = _core.perspective_eval(p, mk.view, mk.point, focal, S, R, c)
+    except _core.ReconInputError as exc:
+        raise ReconstructionError(str(exc)) from None
+    return _PaperState(S, R, c, lam, depth, err, _Affine(M, S, t))
+
+
+def _mirrored(st: _PaperState, p: Array, mk: _Marks, focal: Array) -> _PaperState:
+    """The depth mirror of an iterate: S_z → −S_z, with the rotations to match."""
+    S = st.S @ _MIRROR
+    R = _with_third_row(st.R[:, :2] @ _MIRROR)
+    lam, depth, err = _core.perspective_eval(p, mk.view, mk.point, focal, S, R, st.c)
+    return _PaperState(S, R, st.c, lam, depth, err, _Affine(st.affine.M @ _MIRROR, S, st.affine.t))
+
+
+def _paper_iteration(
+    p: Array, mk: _Marks, focal: Array, options: PaperOptions
+) -> tuple[_PaperState, int]:
+    """The iteration of §2.1 on normalized measurements p (V, 2), both depth branches."""
+    first = _step(
+        p, p, mk, focal, _affine_init(p, mk, focal.shape[0]), iterations=50, tolerance=1e-10
+    )
+    current = [first, _mirrored(first, p, mk, focal)]
+    best = list(current)
+    active = [True, True]
+    iterations = 1
+    for it in range(1, options.max_iterations):
+        if not any(active):
+            break
+        iterations = it + 1
+        for k in (0, 1):
+            if not active[k]:
+                continue
+            prev = current[k]
+            # Step 3: rescale the original measurements with the current estimate.
+            st = _step(
+                p, p * prev.depth[:, None], mk, focal, prev.affine, iterations=20, tolerance=1e-7
+            )
+            # Keep the branch: the factorization is defined only up to a mirror, so take
+            # the version of the new shape that is a rotation of the previous one (the
+            # orthogonal Procrustes map is a reflection exactly when det(SᵀS') < 0).
+            if np.linalg.det(prev.S.T @ st.S) < 0:
+                st = _mirrored(st, p, mk, focal)
+            stalled = st.err >= best[k].err or (
+                best[k].err - st.err < options.stall_tolerance * best[k].err
+            )
+            if st.err < best[k].err:
+                best[k] = st
+            current[k] = st
+            if st.err < options.threshold_px or stalled:
+                active[k] = False
+        # Drop a branch that is clearly worse than the other.
+        if all(active) and it >= 2:
+            if best[0].err > 2.0 * best[1].err:
+                active[0] = False
+            elif best[1].err > 2.0 * best[0].err:
+                active[1] = False
+    e0, e1 = best[0].err, best[1].err
+    if min(e0, e1) > 0.95 * max(e0, e1):
+        # The perspective cannot tell the branches apart (distant cameras): anatomy can.
+        chosen = best[0] if _nose_in_front(best[0].S) else best[1]
+    else:
+        chosen = best[0] if e0 <= e1 else best[1]
+    return chosen, iterations
+
+
+# ------------------------------------------------------------- refinement (beyond §2.1)
+
+
+@dataclass
+class _Problem:
+    """Observations of the visible marks, flattened: V entries."""
+
+    fi: NDArray[np.intp]  # (V,) photo of each mark
+    ni: NDArray[np.intp]  # (V,) landmark of each mark
+    obs: Array  # (V, 2) pixels
+    pp: Array  # (F, 2) principal points
+    unknown_focal: NDArray[np.bool_]  # (F,)
+
+
+@dataclass
+class _Params:
+    R: Array  # (F, 3, 3)
+    t: Array  # (F, 3)
+    X: Array  # (N, 3)
+    focal: Array  # (F,)
+
+
+def _project(pr: _Problem, x: _Params) -> tuple[Array, Array]:
+    """Residuals (V, 2) in pixels and camera-frame points (V, 3)."""
+    Y = np.einsum("vij,vj->vi", x.R[pr.fi], x.X[pr.ni]) + x.t[pr.fi]
+    uv = x.focal[pr.fi, None] * Y[:, :2] / Y[:, 2:3] + pr.pp[pr.fi]
+    return uv - pr.obs, Y
+
+
+def _robust_sigma(norms: Array, pr: _Problem) -> float:
+    """Noise per coordinate from the median residual norm.
+
+    For Gaussian noise the norms are Rayleigh distributed, median σ·sqrt(2 ln 2); the
+    fit absorbs part of the noise (P unknowns for 2V numbers, less the 7 of the gauge),
+    so the residuals are smaller than the noise by sqrt(redundancy) on average.
+    """
+    F, N = pr.pp.shape[0], int(pr.ni.max()) + 1
+    unknowns = 6 * F + 3 * N - 7 + int(pr.unknown_focal.any())
+    redundancy = max(0.2, 1.0 - unknowns / (2.0 * pr.fi.shape[0]))
+    return float(np.median(norms)) / _RAYLEIGH_MEDIAN / math.sqrt(redundancy)
+
+
+def _subproblem(pr: _Problem, keep: NDArray[np.bool_]) -> _Problem:
+    """The same problem with only the marks in ``keep`` (every view keeps its settings)."""
+    return _Problem(pr.fi[keep], pr.ni[keep], pr.obs[keep], pr.pp, pr.unknown_focal)
+
+
+def _bundle_adjust(
+    pr: _Problem, x: _Params, *, scale_px: float, tolerance: float
+) -> tuple[_Params, int, bool]:
+    """Minimise the Cauchy-robust reprojection error (native ``_core.bundle_adjust``)."""
+    try:
+        R, t, X, focal, its, _cost, converged = _core.bundle_adjust(
+            pr.obs,
+            pr.fi.astype(np.uint32),
+            pr.ni.astype(np.uint32),
+            pr.pp,
+            pr.unknown_focal,
+            x.R,
+            x.t,
+            x.X,
+            x.focal,
+            cauchy_scale=scale_px,
+            max_iterations=100,
+            tolerance=tolerance,
+        )
+    except _core.ReconInputError as exc:
+        raise ReconstructionError(f"refinement: {exc}") from None
+    return _Params(R, t, X, focal), its, converged
+
+
+# ------------------------------------------------------------------------ the driver
+
+
+def _as_subject(marks: str | os.PathLike[str] | Mapping[str, Any] | Subject) -> Subject:
+    if isinstance(marks, Subject):
+        return marks
+    return load_marks(marks)
+
+
+def _check_views(subject: Subject, obs: Array, mask: Array) -> None:
+    if len(subject.views) < 2:
+        raise ReconstructionError(
+            f"{subject.source}: {len(subject.views)} photo(s); at least 2 are needed"
+        )
+    for f, v in enumerate(subject.views):
+        n = int(mask[f].sum())
+        if n < 4:
+            raise ReconstructionError(
+                f"{subject.source}: view {v.view}: {n} marks; at least 4 are needed"
+            )
+        pts = obs[f][mask[f]]
+        sv = np.linalg.svd(pts - pts.mean(axis=0), compute_uv=False)
+        if sv[0] < 1.0 or sv[1] < 0.02 * sv[0]:
+            raise ReconstructionError(
+                f"{subject.source}: view {v.view}: the marks lie on a line or a point, "
+                "so they cannot fix the pose of this photo"
+            )
+    counts = mask.sum(axis=0)
+    for n, name in enumerate(LANDMARKS):
+        if counts[n] < 2:
+            raise ReconstructionError(
+                f"{subject.source}: landmark {name} is marked in {int(counts[n])} photo(s); at least 2 are needed"
+            )
+
+
+def _initial_focal(subject: Subject) -> Array:
+    """Known focal lengths, and a typical phone value (26 mm equivalent) elsewhere."""
+    out = []
+    for v in subject.views:
+        if v.focal_px is not None:
+            out.append(v.focal_px)
+        else:
+            out.append(26.0 * math.hypot(v.width, v.height) / math.hypot(36.0, 24.0))
+    return np.array(out)
+
+
+def _paper_solution(
+    obs: Array, mk: _Marks, pp: Array, focal: Array, options: PaperOptions
+) -> tuple[_PaperState, int]:
+    # Measurements relative to the principal point, in units of the focal length (E = 1/F).
+    p = np.ascontiguousarray((obs - pp[mk.fi]) / focal[mk.fi, None])
+    return _paper_iteration(p, mk, focal, options)
+
+
+def _to_params(state: _PaperState, focal: Array) -> _Params:
+    # Equation (1) in normalized units: p = (c + I·S) / (λ + K·S) with X = S, t = (c, λ).
+    t = np.concatenate([state.c, state.lam[:, None]], axis=1)
+    return _Params(state.R.copy(), t, state.S.copy(), focal.copy())
+
+
+def _normalize(x: _Params, ipd_m: float) -> _Params:
+    """Head frame: centroid at the origin, axes of :func:`head_frame`, IPD to scale."""
+    centroid = x.X.mean(axis=0)
+    ipd = float(np.linalg.norm(x.X[_LP] - x.X[_RP]))
+    if not ipd > 0:
+        raise ReconstructionError("the reconstructed pupils coincide; the marks are degenerate")
+    s = ipd_m / ipd
+    H = head_frame(x.X - centroid)
+    X = s * (x.X - centroid) @ H.T
+    R = x.R @ H.T
+    t = s * (x.t + np.einsum("fij,j->fi", x.R, centroid))
+    return _Params(R, t, X, x.focal)
+
+
+def reconstruct(
+    marks: str | os.PathLike[str] | Mapping[str, Any] | Subject,
+    *,
+    refine: bool = True,
+    ipd_mm: float | None = None,
+    options: PaperOptions | None = None,
+) -> Reconstruction:
+    """Reconstruct the 14 feature points and every photo's camera (paper §2.1).
+
+    Parameters
+    ----------
+    marks
+        A ``marks.json`` path, a dict in that format, or a :class:`~facesdk.Subject`.
+    refine
+        Follow the paper's iteration with a robust perspective bundle adjustment. With
+        ``False`` the paper's result is returned as it is.
+    ipd_mm
+        Inter-pupillary distance; defaults to the marks file's ``ipd_mm`` (63 mm).
+    options
+        Settings of the iteration, see :class:`PaperOptions`.
+
+    Raises
+    ------
+    MarksError
+        The marks file is malformed.
+    ReconstructionError
+        The marks do not determine the shape (too few marks, collinear marks, photos
+        from one direction).
+    """
+    subject = _as_subject(marks)
+    opts = options or PaperOptions()
+    ipd_m = (ipd_mm if ipd_mm is not None else subject.ipd_mm) / 1000.0
+    obs = subject.observations()
+    mask = ~np.isnan(obs[..., 0])
+    _check_views(subject, obs, mask)
+    pp = np.array([[v.width / 2.0, v.height / 2.0] for v in subject.views])
+    unknown = np.array([v.focal_px is None for v in subject.views])
+    focal0 = _initial_focal(subject)
+
+    fi, ni = np.nonzero(mask)
+    mk = _Marks(fi, ni, fi.astype(np.uint32), ni.astype(np.uint32))
+    obs_v = obs[fi, ni]
+    state, iterations = _paper_solution(obs_v, mk, pp, focal0, opts)
+    if unknown.any():
+        # A shared unknown focal: start the paper's method from a few plausible values
+        # and keep the one whose perspective error is lowest.
+        for factor in (0.5, 0.7, 1.4, 2.0, 2.8):
+            trial = np.where(unknown, focal0 * factor, focal0)
+            st, its = _paper_solution(obs_v, mk, pp, trial, opts)
+            if st.err < state.err:
+                state, iterations, focal0 = st, its, trial
+    if not np.isfinite(state.err):
+        raise ReconstructionError(
+            f"{subject.source}: the paper's iteration did not produce a finite result"
+        )
+    sv = np.linalg.svd(state.S, compute_uv=False)
+    if sv[2] < 0.03 * sv[0]:
+        raise ReconstructionError(
+            f"{subject.source}: the marks do not determine depth; the photos must show the face "
+            "from different directions (front, forehead, chin, right, left)"
+        )
+    paper_rms = state.err
+    paper_converged = bool(state.err < opts.threshold_px or iterations < opts.max_iterations)
+    refine_converged = False
+    problem = _Problem(fi, ni, obs_v, pp, unknown)
+    x = _to_params(state, focal0)
+    refine_iterations = 0
+    if refine:
+        # Express the start in metres so the damping sees a well-scaled problem.
+        x = _normalize(x, ipd_m)
+        r, _ = _project(problem, x)
+        # 1. A robust fit, with the Cauchy scale set from the noise of the paper's
+        #    solution, finds the marks that disagree with the rest.
+        scale = opts.robust_scale * max(_robust_sigma(np.linalg.norm(r, axis=1), problem), 0.15)
+        x, its, _ = _bundle_adjust(problem, x, scale_px=scale, tolerance=1e-6)
+        refine_iterations += its
+        # 2. A least-squares fit on the marks that agree: as accurate as a plain bundle
+        #    adjustment when nothing is wrong, unmoved by a mis-click when something is.
+        norms = np.linalg.norm(_project(problem, x)[0], axis=1)
+        keep = norms <= max(
+            opts.suspect_factor * _robust_sigma(norms, problem), opts.suspect_min_px
+        )
+        inliers = _subproblem(problem, keep)
+        x, its, refine_converged = _bundle_adjust(inliers, x, scale_px=1e6, tolerance=1e-12)
+        refine_iterations += its
+    x = _normalize(x, ipd_m)
+    r, Y = _project(problem, x)
+    if not (np.all(np.isfinite(r)) and np.all(Y[:, 2] > 0)):
+        raise ReconstructionError(
+            f"{subject.source}: the reconstruction put points behind a camera"
+        )
+    norms = np.linalg.norm(r, axis=1)
+    rms = float(np.sqrt(np.mean(norms**2)))
+    sigma = _robust_sigma(norms, problem)
+    threshold = max(opts.suspect_factor * sigma, opts.suspect_min_px)
+    suspects = [
+        {
+            "view": subject.views[fi[k]].view,
+            "landmark": LANDMARKS[ni[k]],
+            "residual_px": float(norms[k]),
+        }
+        for k in np.argsort(-norms)
+        if norms[k] > threshold
+    ]
+    views = []
+    for f, v in enumerate(subject.views):
+        sel = fi == f
+        views.append(
+            ViewPose(
+                v.view,
+                v.width,
+                v.height,
+                x.R[f],
+                x.t[f],
+                float(x.focal[f]),
+                bool(unknown[f]),
+                {LANDMARKS[n]: float(e) for n, e in zip(ni[sel], norms[sel], strict=True)},
+            )
+        )
+    converged = refine_converged if refine else paper_converged
+    return Reconstruction(
+        points=x.X,
+        views=tuple(views),
+        rms_px=rms,
+        iterations=iterations,
+        converged=converged,
+        refined=refine,
+        refine_iterations=refine_iterations,
+        paper_rms_px=float(paper_rms),
+        suspect_marks=suspects,
+        ipd_mm=ipd_m * 1000.0,
+    )
