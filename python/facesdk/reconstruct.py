@@ -29,6 +29,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+import cv2
 import numpy as np
 from numpy.typing import NDArray
 
@@ -56,6 +57,8 @@ _PAIRS = [
     (LANDMARK_INDEX[f"right_{p}"], LANDMARK_INDEX[f"left_{p}"])
     for p in ("pupil", "eyebrow_inner", "nose_corner", "ear_top", "ear_bottom", "lip_corner")
 ]
+#: A paper solution worse than this (RMS pixels) is retried from the mean head's depths.
+_RETRY_PX = 3.0
 #: Median of the norm of a 2-D standard normal vector, sqrt(2 ln 2).
 _RAYLEIGH_MEDIAN = math.sqrt(2.0 * math.log(2.0))
 
@@ -396,13 +399,43 @@ def _mirrored(st: _PaperState, p: Array, mk: _Marks, focal: Array) -> _PaperStat
     return _PaperState(S, R, st.c, lam, depth, err, _Affine(st.affine.M @ _MIRROR, S, st.affine.t))
 
 
+def _prior_depths(p: Array, mk: _Marks, n_views: int) -> Array:
+    """Per-mark depths of the mean head posed in every photo by perspective PnP.
+
+    A start for step 3 when the orthographic first pass is too far from the truth for
+    the iteration to converge (a photo taken very close to the face).
+    """
+    mean = mean_head_points()
+    depth = np.ones(p.shape[0])
+    for f in range(n_views):
+        sel = np.flatnonzero(mk.fi == f)
+        ok, rvec, tvec = cv2.solvePnP(
+            mean[mk.ni[sel]].reshape(-1, 1, 3),
+            p[sel].reshape(-1, 1, 2),
+            np.eye(3),
+            None,
+            flags=cv2.SOLVEPNP_SQPNP,
+        )
+        if not ok:
+            continue
+        R = cv2.Rodrigues(rvec)[0]
+        z = mean[mk.ni[sel]] @ R[2] + float(tvec[2, 0])
+        if np.all(z > 0):
+            depth[sel] = z / np.mean(z)
+    return depth
+
+
 def _paper_iteration(
-    p: Array, mk: _Marks, focal: Array, options: PaperOptions
+    p: Array, mk: _Marks, focal: Array, options: PaperOptions, *, depth0: Array | None = None
 ) -> tuple[_PaperState, int]:
-    """The iteration of §2.1 on normalized measurements p (V, 2), both depth branches."""
-    first = _step(
-        p, p, mk, focal, _affine_init(p, mk, focal.shape[0]), iterations=50, tolerance=1e-10
-    )
+    """The iteration of §2.1 on normalized measurements p (V, 2), both depth branches.
+
+    ``depth0`` rescales the measurements of the first pass (step 3 before step 1);
+    without it the first pass is orthographic, as in the paper.
+    """
+    q0 = p if depth0 is None else p * depth0[:, None]
+    start = _affine_init(q0, mk, focal.shape[0])
+    first = _step(p, q0, mk, focal, start, iterations=50, tolerance=1e-10)
     current = [first, _mirrored(first, p, mk, focal)]
     best = list(current)
     active = [True, True]
@@ -518,6 +551,81 @@ def _bundle_adjust(
     return _Params(R, t, X, focal), its, converged
 
 
+def _studentized(pr: _Problem, x: _Params) -> Array:
+    """Studentized residual norms (V,): each residual divided by its own spread.
+
+    A mark that is one of few to fix its point (a profile photo fixing an ear's depth)
+    pulls the fit toward itself and leaves a small residual; ``rᵀ (I − h)⁻¹ r`` with the
+    2×2 leverage h = J_X (Σ J_Xᵀ J_X)⁻¹ J_Xᵀ of the point undoes that, so every mark is
+    judged on the same scale. The cameras, each fixed by many marks, are taken as known.
+    """
+    r, Y = _project(pr, x)
+    iz = 1.0 / Y[:, 2]
+    f = x.focal[pr.fi]
+    A = np.zeros((Y.shape[0], 2, 3))
+    A[:, 0, 0] = A[:, 1, 1] = f * iz
+    A[:, 0, 2] = -f * Y[:, 0] * iz * iz
+    A[:, 1, 2] = -f * Y[:, 1] * iz * iz
+    JX = A @ x.R[pr.fi]
+    JtJ = JX.transpose(0, 2, 1) @ JX
+    H = np.zeros((x.X.shape[0], 3, 3))
+    np.add.at(H, pr.ni, JtJ)
+    Hinv = np.linalg.inv(H + 1e-12 * np.eye(3))
+    h = JX @ Hinv[pr.ni] @ JX.transpose(0, 2, 1)
+    # Redundancy matrix I − h, its eigenvalues kept away from 0 (a mark that alone fixes
+    # a direction has no redundancy there and cannot be tested along it).
+    w, v = np.linalg.eigh(np.eye(2) - h)
+    w = np.maximum(w, 0.05)
+    rv = np.einsum("vji,vj->vi", v, r)
+    out: Array = np.sqrt(np.sum(rv * rv / w, axis=1))
+    return out
+
+
+def _refine(
+    problem: _Problem, x: _Params, opts: PaperOptions
+) -> tuple[_Params, NDArray[np.bool_], int, bool]:
+    """The refinement after the paper's iteration: robust fit, then data snooping.
+
+    1. A Cauchy-robust bundle adjustment from the paper's solution, its scale set from
+       the noise of that solution, so a mis-click cannot drag the start far.
+    2. Least squares on the marks kept, dropping one at a time the mark whose
+       studentized residual stands above ``suspect_factor`` times the noise (Baarda's
+       data snooping), and refitting. With nothing wrong this is a plain bundle
+       adjustment, as accurate as any method using the same marks.
+    """
+    r, _ = _project(problem, x)
+    scale = opts.robust_scale * max(_robust_sigma(np.linalg.norm(r, axis=1), problem), 0.15)
+    x, iterations, _ = _bundle_adjust(problem, x, scale_px=scale, tolerance=1e-6)
+    keep = np.ones(problem.fi.shape[0], dtype=bool)
+    x, its, converged = _bundle_adjust(problem, x, scale_px=1e6, tolerance=1e-12)
+    iterations += its
+    max_drops = max(1, problem.fi.shape[0] // 10)
+    for _ in range(max_drops):
+        sub = _subproblem(problem, keep)
+        stud = _studentized(sub, x)
+        sigma = float(np.median(stud)) / _RAYLEIGH_MEDIAN
+        worst = int(np.argmax(stud))
+        if stud[worst] <= max(opts.suspect_factor * sigma, opts.suspect_min_px):
+            break
+        candidate = keep.copy()
+        candidate[np.flatnonzero(keep)[worst]] = False
+        if not _still_determined(problem, candidate):
+            break
+        keep = candidate
+        x, its, converged = _bundle_adjust(
+            _subproblem(problem, keep), x, scale_px=1e6, tolerance=1e-12
+        )
+        iterations += its
+    return x, keep, iterations, converged
+
+
+def _still_determined(pr: _Problem, keep: NDArray[np.bool_]) -> bool:
+    """Every point still in 2 photos and every photo still with 4 marks."""
+    per_point = np.bincount(pr.ni[keep], minlength=int(pr.ni.max()) + 1)
+    per_view = np.bincount(pr.fi[keep], minlength=pr.pp.shape[0])
+    return bool(per_point.min() >= 2 and per_view.min() >= 4)
+
+
 # ------------------------------------------------------------------------ the driver
 
 
@@ -554,7 +662,11 @@ def _check_views(subject: Subject, obs: Array, mask: Array) -> None:
 
 
 def _initial_focal(subject: Subject) -> Array:
-    """Known focal lengths, and a typical phone value (26 mm equivalent) elsewhere."""
+    """Known focal lengths, and a typical phone value (26 mm equivalent) elsewhere.
+
+    The start need not be close: the refinement estimates the shared focal length
+    (measured on synthetic subjects from 14 mm to 80 mm equivalent lenses).
+    """
     out = []
     for v in subject.views:
         if v.focal_px is not None:
@@ -569,7 +681,16 @@ def _paper_solution(
 ) -> tuple[_PaperState, int]:
     # Measurements relative to the principal point, in units of the focal length (E = 1/F).
     p = np.ascontiguousarray((obs - pp[mk.fi]) / focal[mk.fi, None])
-    return _paper_iteration(p, mk, focal, options)
+    state, iterations = _paper_iteration(p, mk, focal, options)
+    if state.err > _RETRY_PX:
+        # The orthographic first pass was too far off for the iteration to converge
+        # (typically a photo from very close): start again from the mean head's depths.
+        retry, its = _paper_iteration(
+            p, mk, focal, options, depth0=_prior_depths(p, mk, focal.shape[0])
+        )
+        if retry.err < state.err:
+            state, iterations = retry, iterations + its
+    return state, iterations
 
 
 def _to_params(state: _PaperState, focal: Array) -> _Params:
@@ -635,14 +756,6 @@ def reconstruct(
     mk = _Marks(fi, ni, fi.astype(np.uint32), ni.astype(np.uint32))
     obs_v = obs[fi, ni]
     state, iterations = _paper_solution(obs_v, mk, pp, focal0, opts)
-    if unknown.any():
-        # A shared unknown focal: start the paper's method from a few plausible values
-        # and keep the one whose perspective error is lowest.
-        for factor in (0.5, 0.7, 1.4, 2.0, 2.8):
-            trial = np.where(unknown, focal0 * factor, focal0)
-            st, its = _paper_solution(obs_v, mk, pp, trial, opts)
-            if st.err < state.err:
-                state, iterations, focal0 = st, its, trial
     if not np.isfinite(state.err):
         raise ReconstructionError(
             f"{subject.source}: the paper's iteration did not produce a finite result"
@@ -659,24 +772,9 @@ def reconstruct(
     problem = _Problem(fi, ni, obs_v, pp, unknown)
     x = _to_params(state, focal0)
     refine_iterations = 0
+    keep = np.ones(fi.shape[0], dtype=bool)
     if refine:
-        # Express the start in metres so the damping sees a well-scaled problem.
-        x = _normalize(x, ipd_m)
-        r, _ = _project(problem, x)
-        # 1. A robust fit, with the Cauchy scale set from the noise of the paper's
-        #    solution, finds the marks that disagree with the rest.
-        scale = opts.robust_scale * max(_robust_sigma(np.linalg.norm(r, axis=1), problem), 0.15)
-        x, its, _ = _bundle_adjust(problem, x, scale_px=scale, tolerance=1e-6)
-        refine_iterations += its
-        # 2. A least-squares fit on the marks that agree: as accurate as a plain bundle
-        #    adjustment when nothing is wrong, unmoved by a mis-click when something is.
-        norms = np.linalg.norm(_project(problem, x)[0], axis=1)
-        keep = norms <= max(
-            opts.suspect_factor * _robust_sigma(norms, problem), opts.suspect_min_px
-        )
-        inliers = _subproblem(problem, keep)
-        x, its, refine_converged = _bundle_adjust(inliers, x, scale_px=1e6, tolerance=1e-12)
-        refine_iterations += its
+        x, keep, refine_iterations, refine_converged = _refine(problem, _normalize(x, ipd_m), opts)
     x = _normalize(x, ipd_m)
     r, Y = _project(problem, x)
     if not (np.all(np.isfinite(r)) and np.all(Y[:, 2] > 0)):
@@ -684,18 +782,22 @@ def reconstruct(
             f"{subject.source}: the reconstruction put points behind a camera"
         )
     norms = np.linalg.norm(r, axis=1)
-    rms = float(np.sqrt(np.mean(norms**2)))
-    sigma = _robust_sigma(norms, problem)
-    threshold = max(opts.suspect_factor * sigma, opts.suspect_min_px)
+    if refine:
+        order = np.argsort(-norms)
+        flagged = order[~keep[order]]
+    else:
+        threshold = max(opts.suspect_factor * _robust_sigma(norms, problem), opts.suspect_min_px)
+        flagged = [k for k in np.argsort(-norms) if norms[k] > threshold]
     suspects = [
         {
             "view": subject.views[fi[k]].view,
             "landmark": LANDMARKS[ni[k]],
             "residual_px": float(norms[k]),
         }
-        for k in np.argsort(-norms)
-        if norms[k] > threshold
+        for k in flagged
     ]
+    norms_used = norms[keep]
+    rms = float(np.sqrt(np.mean(norms_used**2)))
     views = []
     for f, v in enumerate(subject.views):
         sel = fi == f

@@ -26,9 +26,10 @@ __all__ = ["SyntheticCamera", "SyntheticSubject", "synthetic_subject"]
 
 Array = NDArray[np.float64]
 
-# Outward surface directions: a landmark is visible when the camera lies in front of
-# its surface, that is the angle between this direction and the way to the camera is
-# below the limit (degrees). Ears stick out, so they stay visible a little past 90.
+# Outward directions of the face around each landmark: a landmark is visible when the
+# angle between this direction and the camera's direction seen from the head centre is
+# below the limit (degrees). The far eye hides behind the nose past about 60 degrees of
+# yaw; the nose tip and the ears stick out, so they stay visible a little past 90.
 _NORMALS: dict[str, tuple[tuple[float, float, float], float]] = {
     "pupil": ((0.35, 0.0, 1.0), 80.0),
     "eyebrow_inner": ((0.25, 0.3, 1.0), 80.0),
@@ -144,7 +145,7 @@ def synthetic_subject(
     image_size
         (width, height) of every photo (portrait 12 MP by default).
     focal_35mm
-        Range of 35 mm-equivalent focal lengths.
+        Range of the 35 mm-equivalent focal length of the phone (one for all photos).
     with_focal
         Whether the marks document states each photo's ``focal_px``.
     """
@@ -180,6 +181,9 @@ def _try_subject(
     pts = pts - pts.mean(axis=0)
     head_center = np.array([0.0, -0.02, -0.04]) + rng.normal(0.0, 0.005, 3)
     width, height = image_size
+    # One phone takes all five photos: one focal length.
+    f35 = rng.uniform(*focal_35mm)
+    focal = f35 * math.hypot(width, height) / math.hypot(36.0, 24.0)
     cameras = []
     images = []
     for view, (yaw, pitch) in _view_directions(rng).items():
@@ -196,14 +200,12 @@ def _try_subject(
         target = head_center + rng.normal(0.0, 0.01, 3)
         R = _look_at(center, target, rng.normal(0.0, 3.0))
         t = -R @ center
-        f35 = rng.uniform(*focal_35mm)
-        focal = f35 * math.hypot(width, height) / math.hypot(36.0, 24.0)
         cam = SyntheticCamera(view, width, height, focal, R, t)
         uv = cam.project(pts) + rng.normal(0.0, noise_px, size=(len(LANDMARKS), 2))
         marks = {}
         for i, name in enumerate(LANDMARKS):
             n, limit = _normal(name)
-            to_cam = center - pts[i]
+            to_cam = center - head_center
             cos = float(n @ to_cam / np.linalg.norm(to_cam))
             if cos < math.cos(math.radians(limit)):
                 continue
