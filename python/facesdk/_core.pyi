@@ -3,12 +3,69 @@
 import numpy as np
 from numpy.typing import NDArray
 
+__all__ = [
+    "ReconInputError",
+    "RigInputError",
+    "__version__",
+    "bundle_adjust",
+    "control_normals",
+    "orthographic_step",
+    "perspective_eval",
+]
+
 __version__: str
+
+_F64 = NDArray[np.float64]
+_U32 = NDArray[np.uint32]
 
 class RigInputError(Exception):
     """Raised by the native rig for an invalid mesh."""
+
+class ReconInputError(Exception):
+    """Raised by the native reconstruction kernels for invalid arrays."""
 
 def control_normals(
     vertices: NDArray[np.float32], faces: NDArray[np.uint32]
 ) -> NDArray[np.float32]:
     """Unit normal at every node of a control mesh (paper §2.3, step 1)."""
+
+def orthographic_step(
+    q: _F64,
+    view: _U32,
+    point: _U32,
+    m: _F64,
+    t: _F64,
+    s: _F64,
+    *,
+    max_iterations: int,
+    tolerance: float,
+) -> tuple[_F64, _F64, _F64, _F64, _F64, _F64]:
+    """Factor, upgrade and centre; returns (M, t, S, rotations, centroid, scale)."""
+
+def perspective_eval(
+    p: _F64,
+    view: _U32,
+    point: _U32,
+    focal: _F64,
+    shape: _F64,
+    rotations: _F64,
+    centroid: _F64,
+) -> tuple[_F64, _F64, float]:
+    """Distance ratios, rescaling factors and RMS error; returns (lambda, depth, rms_px)."""
+
+def bundle_adjust(
+    uv: _F64,
+    view: _U32,
+    point: _U32,
+    principal: _F64,
+    focal_free: NDArray[np.bool_],
+    rotations: _F64,
+    translations: _F64,
+    points: _F64,
+    focal: _F64,
+    *,
+    cauchy_scale: float,
+    max_iterations: int,
+    tolerance: float,
+) -> tuple[_F64, _F64, _F64, _F64, int, float, bool]:
+    """Robust bundle adjustment; returns (R, t, X, focal, iterations, cost, converged)."""

@@ -397,7 +397,7 @@ def import_labelme(
     else:
         items = [(None, Path(p)) for p in files]
     images = []
-    for view, path in items:
+    for given_view, path in items:
         try:
             doc = json.loads(path.read_text(encoding="utf-8"))
         except FileNotFoundError:
@@ -407,6 +407,7 @@ def import_labelme(
         if not isinstance(doc, dict) or not isinstance(doc.get("shapes"), list):
             raise MarksError(f"{path}: shapes: missing; not a LabelMe JSON file")
         image_path = doc.get("imagePath")
+        view = given_view
         if view is None:
             view = _view_from_name(path.name) or (
                 _view_from_name(image_path) if isinstance(image_path, str) else None

@@ -92,7 +92,7 @@ def focal_from_exif(exif: Image.Exif, *, stored_width: int, stored_height: int) 
     focal_mm = _number(tag(_FOCAL_LENGTH))
     resolution = _number(tag(_FOCAL_PLANE_X_RES))
     unit_raw = tag(_FOCAL_PLANE_UNIT)
-    unit_mm = _UNIT_MM.get(int(unit_raw), None) if isinstance(unit_raw, int) else 25.4
+    unit_mm = _UNIT_MM.get(int(unit_raw)) if isinstance(unit_raw, int) else 25.4
     if focal_mm is None or resolution is None or unit_mm is None:
         return None
     focal = focal_mm * resolution / unit_mm
@@ -186,7 +186,7 @@ def load_photo(path: str | Path, *, max_pixels: int = MAX_PIXELS) -> NDArray[np.
     image = cv2.imdecode(data, cv2.IMREAD_COLOR | cv2.IMREAD_IGNORE_ORIENTATION)
     if image is None:
         raise PhotoError(f"{info.path}: the {info.format} data could not be decoded")
-    oriented = _apply_orientation(image, info.orientation)
+    oriented = _apply_orientation(np.asarray(image, dtype=np.uint8), info.orientation)
     if oriented.shape[:2] != (info.height, info.width):
         raise PhotoError(
             f"{info.path}: decoded size {oriented.shape[1]}x{oriented.shape[0]} "

@@ -22,6 +22,7 @@ person's left), centred on the 14 points and scaled by the inter-pupillary dista
 
 from __future__ import annotations
 
+import json
 import math
 import os
 from collections.abc import Mapping
@@ -35,9 +36,9 @@ from numpy.typing import NDArray
 
 from . import _core
 from ._io import write_json_atomic
+from .anthropometry import mean_head_points
 from .errors import ReconstructionError
 from .landmarks import LANDMARK_INDEX, LANDMARKS
-from .anthropometry import mean_head_points
 from .marks import Subject, load_marks
 
 __all__ = [
@@ -118,8 +119,10 @@ class ViewPose:
     def project(self, points: Array) -> Array:
         """Pixel positions (n, 2) of head-frame points (n, 3) in this photo."""
         cam = np.asarray(points, dtype=np.float64) @ self.rotation.T + self.translation
-        uv = self.focal_px * cam[:, :2] / cam[:, 2:3]
-        return uv + np.array([self.width / 2.0, self.height / 2.0])
+        uv: Array = self.focal_px * cam[:, :2] / cam[:, 2:3] + np.array(
+            [self.width / 2.0, self.height / 2.0]
+        )
+        return uv
 
 
 @dataclass(frozen=True)
@@ -158,7 +161,8 @@ class Reconstruction:
 
     def point(self, name: str) -> Array:
         """The 3-D position of one landmark."""
-        return self.points[LANDMARK_INDEX[name]]
+        out: Array = self.points[LANDMARK_INDEX[name]]
+        return out
 
     def to_dict(self) -> dict[str, Any]:
         """The ``reconstruction.json`` document (version 1)."""
@@ -243,8 +247,6 @@ class Reconstruction:
 
 def load_reconstruction(path: str | os.PathLike[str]) -> Reconstruction:
     """Read a ``reconstruction.json``."""
-    import json
-
     p = Path(path)
     try:
         return Reconstruction.from_dict(json.loads(p.read_text(encoding="utf-8")))
@@ -657,7 +659,8 @@ def _check_views(subject: Subject, obs: Array, mask: Array) -> None:
     for n, name in enumerate(LANDMARKS):
         if counts[n] < 2:
             raise ReconstructionError(
-                f"{subject.source}: landmark {name} is marked in {int(counts[n])} photo(s); at least 2 are needed"
+                f"{subject.source}: landmark {name} is marked in {int(counts[n])} photo(s); "
+                "at least 2 are needed"
             )
 
 
@@ -782,12 +785,12 @@ def reconstruct(
             f"{subject.source}: the reconstruction put points behind a camera"
         )
     norms = np.linalg.norm(r, axis=1)
+    order = np.argsort(-norms)
     if refine:
-        order = np.argsort(-norms)
         flagged = order[~keep[order]]
     else:
         threshold = max(opts.suspect_factor * _robust_sigma(norms, problem), opts.suspect_min_px)
-        flagged = [k for k in np.argsort(-norms) if norms[k] > threshold]
+        flagged = order[norms[order] > threshold]
     suspects = [
         {
             "view": subject.views[fi[k]].view,

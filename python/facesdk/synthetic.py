@@ -74,7 +74,8 @@ class SyntheticCamera:
     def project(self, points: Array) -> Array:
         """(n, 3) head-frame points to (n, 2) pixels."""
         cam = points @ self.rotation.T + self.translation
-        return self.focal_px * cam[:, :2] / cam[:, 2:3] + np.array([self.width, self.height]) / 2.0
+        uv: Array = self.focal_px * cam[:, :2] / cam[:, 2:3]
+        return uv + np.array([self.width, self.height]) / 2.0
 
 
 @dataclass(frozen=True)

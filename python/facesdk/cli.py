@@ -1,0 +1,226 @@
+"""The ``facesdk`` command line.
+
+Exit codes: 0 on success, 2 for bad input (the message names the file and the field),
+1 for an internal error (a bug: set ``FACESDK_DEBUG=1`` to see the traceback).
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import traceback
+from collections.abc import Sequence
+from pathlib import Path
+
+from . import __version__
+from .errors import FaceSdkError, MarksError
+
+EXIT_OK = 0
+EXIT_INTERNAL = 1
+EXIT_BAD_INPUT = 2
+
+
+def _pairs(values: Sequence[str], what: str) -> dict[str, str]:
+    out = {}
+    for item in values:
+        key, sep, value = item.partition("=")
+        if not sep or not key or not value:
+            raise MarksError(f"--{what} {item!r}: expected VIEW=VALUE")
+        out[key] = value
+    return out
+
+
+def _sizes(values: Sequence[str]) -> dict[str, tuple[int, int]]:
+    out = {}
+    for view, size in _pairs(values, "size").items():
+        w, sep, h = size.lower().partition("x")
+        if not sep or not w.isdigit() or not h.isdigit():
+            raise MarksError(f"--size {view}={size}: expected WIDTHxHEIGHT, e.g. 3024x4032")
+        out[view] = (int(w), int(h))
+    return out
+
+
+def _cmd_reconstruct(args: argparse.Namespace) -> int:
+    from .marks import load_marks
+    from .overlay import write_overlays
+    from .reconstruct import reconstruct
+
+    subject = load_marks(args.marks, check_photos=not args.no_photos)
+    result = reconstruct(subject, refine=not args.no_refine, ipd_mm=args.ipd_mm)
+    result.save(args.output)
+    print(
+        f"{args.output}: {len(result.views)} views, rms {result.rms_px:.2f} px, "
+        f"{result.iterations} iterations" + (" + refinement" if result.refined else "")
+    )
+    for v in result.views:
+        focal = f"{v.focal_px:.0f} px" + (" (estimated)" if v.focal_estimated else "")
+        print(f"  {v.view:9s} rms {v.rms_px:6.2f} px  focal {focal}")
+    for s in result.suspect_marks:
+        print(f"  suspect: {s['view']} {s['landmark']} ({s['residual_px']:.1f} px)")
+    if args.overlay:
+        paths = write_overlays(subject, result, args.overlay)
+        print(f"{args.overlay}: {len(paths)} overlay pictures")
+    return EXIT_OK
+
+
+def _cmd_marks_check(args: argparse.Namespace) -> int:
+    from .marks import coverage_table, load_marks
+
+    subject = load_marks(args.marks, check_photos=not args.no_photos)
+    print(f"{args.marks}: valid, {len(subject.views)} photos, ipd {subject.ipd_mm:g} mm")
+    print(coverage_table(subject))
+    return EXIT_OK
+
+
+def _write_imported(doc: dict[str, object], output: Path) -> int:
+    from .marks import load_marks, save_marks
+
+    # Validate before writing: a marks file that facesdk cannot read is never written.
+    subject = load_marks(doc, base_dir=output.resolve().parent)
+    save_marks(subject, output)
+    print(f"{output}: {len(subject.views)} photos")
+    return EXIT_OK
+
+
+def _cmd_import_labelme(args: argparse.Namespace) -> int:
+    from .marks import import_labelme
+
+    named = [f for f in args.files if "=" in f]
+    plain = [f for f in args.files if "=" not in f]
+    if named and plain:
+        raise MarksError("give either VIEW=FILE pairs or plain files named after their views")
+    source = _pairs(named, "files") if named else plain
+    return _write_imported(import_labelme(source, ipd_mm=args.ipd_mm), args.output)
+
+
+def _cmd_import_csv(args: argparse.Namespace) -> int:
+    from .marks import import_csv
+
+    doc = import_csv(
+        args.csv, photos=_pairs(args.photo, "photo"), sizes=_sizes(args.size), ipd_mm=args.ipd_mm
+    )
+    return _write_imported(doc, args.output)
+
+
+def _cmd_demo(args: argparse.Namespace) -> int:
+    from .demo import run_demo
+
+    result = run_demo(args.output, seed=args.seed)
+    rec = result.reconstruction
+    print(f"sample subject (seed {args.seed}) written to {result.out_dir}")
+    print(f"  {result.marks_path}")
+    print(f"  {result.reconstruction_path}: rms {rec.rms_px:.2f} px, {rec.iterations} iterations")
+    print(f"  {result.out_dir / 'overlays'}: {len(result.overlays)} overlay pictures")
+    print(f"  3-D error against the known head: {result.error_mm:.2f} mm RMS over 14 points")
+    return EXIT_OK
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The argument parser of ``facesdk`` (exposed for documentation and tests)."""
+    parser = argparse.ArgumentParser(
+        prog="facesdk",
+        description="Personalized 3-D faces from five marked photos.",
+    )
+    parser.add_argument("--version", action="version", version=f"facesdk {__version__}")
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+
+    p = sub.add_parser(
+        "reconstruct",
+        help="3-D feature points and camera poses from marks.json",
+        description="Reconstruct the 14 feature points and every photo's camera (paper §2.1) "
+        "and write reconstruction.json.",
+    )
+    p.add_argument("marks", type=Path, help="marks.json (version 1)")
+    p.add_argument("-o", "--output", type=Path, default=Path("reconstruction.json"))
+    p.add_argument("--overlay", type=Path, metavar="DIR", help="write one overlay picture per view")
+    p.add_argument("--no-refine", action="store_true", help="the paper's iteration alone")
+    p.add_argument("--ipd-mm", type=float, help="inter-pupillary distance (overrides marks.json)")
+    p.add_argument(
+        "--no-photos", action="store_true", help="do not open the photos (width/height required)"
+    )
+    p.set_defaults(run=_cmd_reconstruct)
+
+    marks = sub.add_parser(
+        "marks", help="check and import marks", description="Check and import marks."
+    )
+    msub = marks.add_subparsers(dest="marks_command", required=True, metavar="ACTION")
+    c = msub.add_parser(
+        "check",
+        help="validate marks.json and show which landmark is marked where",
+        description="Validate a marks file and print a table of which landmark is marked "
+        "in which view.",
+    )
+    c.add_argument("marks", type=Path)
+    c.add_argument("--no-photos", action="store_true", help="do not open the photos")
+    c.set_defaults(run=_cmd_marks_check)
+
+    imp = msub.add_parser(
+        "import",
+        help="convert annotation-tool output to marks.json",
+        description="Convert annotation-tool output to marks.json.",
+    )
+    isub = imp.add_subparsers(dest="format", required=True, metavar="FORMAT")
+    lm = isub.add_parser(
+        "labelme",
+        help="LabelMe JSON, one file per photo",
+        description="Import LabelMe JSON files (point shapes labelled with landmark names). "
+        "Name the files after their views (front.json, right.json, ...) or pass VIEW=FILE.",
+    )
+    lm.add_argument("files", nargs="+", help="FILE or VIEW=FILE")
+    lm.add_argument("-o", "--output", type=Path, default=Path("marks.json"))
+    lm.add_argument("--ipd-mm", type=float)
+    lm.set_defaults(run=_cmd_import_labelme)
+    cs = isub.add_parser(
+        "csv",
+        help="CSV with the header view,landmark,x,y",
+        description="Import a CSV with the header view,landmark,x,y. Each view needs its photo "
+        "(VIEW.jpg beside the CSV, or --photo VIEW=FILE) or its size (--size VIEW=WxH).",
+    )
+    cs.add_argument("csv", type=Path)
+    cs.add_argument("-o", "--output", type=Path, default=Path("marks.json"))
+    cs.add_argument("--photo", action="append", default=[], metavar="VIEW=FILE")
+    cs.add_argument("--size", action="append", default=[], metavar="VIEW=WxH")
+    cs.add_argument("--ipd-mm", type=float)
+    cs.set_defaults(run=_cmd_import_csv)
+
+    d = sub.add_parser(
+        "demo",
+        help="run the whole job on the built-in sample subject",
+        description="Make the built-in sample subject, reconstruct it, write the results and "
+        "compare them with the known truth.",
+    )
+    d.add_argument("-o", "--output", type=Path, default=Path("out/demo"))
+    d.add_argument("--seed", type=int, default=7, help="which sample person")
+    d.set_defaults(run=_cmd_demo)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of the ``facesdk`` script; returns the exit code."""
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        code: int = args.run(args)
+        return code
+    except FaceSdkError as exc:
+        message = " ".join(str(exc).split())
+        print(f"facesdk: error: {message}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    except KeyboardInterrupt:
+        print("facesdk: interrupted", file=sys.stderr)
+        return 130
+    except Exception as exc:  # a bug: report it in one line unless debugging
+        if os.environ.get("FACESDK_DEBUG"):
+            traceback.print_exc()
+        else:
+            print(
+                f"facesdk: internal error: {type(exc).__name__}: {exc} "
+                "(set FACESDK_DEBUG=1 for the traceback)",
+                file=sys.stderr,
+            )
+        return EXIT_INTERNAL
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
