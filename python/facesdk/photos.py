@@ -22,8 +22,8 @@ from .errors import PhotoError
 
 __all__ = ["MAX_PIXELS", "PhotoInfo", "focal_from_exif", "load_photo", "read_photo_info"]
 
-#: Largest photo accepted, in pixels (a 200-megapixel phone photo is below it).
-MAX_PIXELS = 250_000_000
+#: Largest photo accepted, in pixels (a 108-megapixel phone photo is below it).
+MAX_PIXELS = 120_000_000
 #: Largest photo file accepted, in bytes.
 MAX_FILE_BYTES = 512 * 1024 * 1024
 
@@ -136,18 +136,28 @@ def read_photo_info(path: str | Path, *, max_pixels: int = MAX_PIXELS) -> PhotoI
             with Image.open(p) as im:
                 fmt = im.format or "?"
                 stored_w, stored_h = im.size
-                exif = im.getexif()
+                if fmt not in _SUPPORTED:
+                    raise PhotoError(f"{p}: unsupported format {fmt}; use JPEG, PNG or WebP")
+                if stored_w * stored_h > max_pixels:
+                    raise PhotoError(
+                        f"{p}: {stored_w}x{stored_h} is {stored_w * stored_h / 1e6:.0f} "
+                        f"megapixels, more than the limit of {max_pixels / 1e6:.0f}"
+                    )
+                # Only header metadata: Image.getexif() on a PNG would decode the pixels
+                # to look for an eXIf chunk after them.
+                exif = Image.Exif()
+                if fmt == "PNG":
+                    raw = im.info.get("exif")
+                    if isinstance(raw, bytes):
+                        exif.load(raw)
+                else:
+                    exif = im.getexif()
     except Image.DecompressionBombError as exc:
         raise PhotoError(f"{p}: image is too large to decode safely ({exc})") from None
     except (UnidentifiedImageError, OSError, SyntaxError, ValueError) as exc:
+        if isinstance(exc, PhotoError):
+            raise
         raise PhotoError(f"{p}: not a readable image ({exc})") from None
-    if fmt not in _SUPPORTED:
-        raise PhotoError(f"{p}: unsupported format {fmt}; use JPEG, PNG or WebP")
-    if stored_w * stored_h > max_pixels:
-        raise PhotoError(
-            f"{p}: {stored_w}x{stored_h} is {stored_w * stored_h / 1e6:.0f} megapixels, "
-            f"more than the limit of {max_pixels / 1e6:.0f}"
-        )
     _check_complete(p, fmt)
     orientation_raw = exif.get(_ORIENTATION, 1)
     orientation = orientation_raw if isinstance(orientation_raw, int) else 1

@@ -588,23 +588,49 @@ def _refine(
 ) -> tuple[_Params, NDArray[np.bool_], int, bool]:
     """The refinement after the paper's iteration: robust fit, then data snooping.
 
-    1. A Cauchy-robust bundle adjustment from the paper's solution, its scale set from
-       the noise of that solution, so a mis-click cannot drag the start far.
+    1. Cauchy-robust bundle adjustments from the paper's solution, the loss scale set
+       from the noise of the previous fit until it settles, so a mis-click cannot drag
+       the fit far; marks whose residual then stands above ``suspect_factor`` times the
+       noise are set aside.
     2. Least squares on the marks kept, dropping one at a time the mark whose
        studentized residual stands above ``suspect_factor`` times the noise (Baarda's
-       data snooping), and refitting. With nothing wrong this is a plain bundle
-       adjustment, as accurate as any method using the same marks.
+       data snooping), and refitting.
+    3. Marks set aside that agree with the final fit are taken back.
+
+    With nothing wrong this is a plain bundle adjustment, as accurate as any method
+    that uses the same marks.
     """
-    r, _ = _project(problem, x)
-    scale = opts.robust_scale * max(_robust_sigma(np.linalg.norm(r, axis=1), problem), 0.15)
-    x, iterations, _ = _bundle_adjust(problem, x, scale_px=scale, tolerance=1e-6)
-    keep = np.ones(problem.fi.shape[0], dtype=bool)
-    x, its, converged = _bundle_adjust(problem, x, scale_px=1e6, tolerance=1e-12)
-    iterations += its
-    max_drops = max(1, problem.fi.shape[0] // 10)
-    for _ in range(max_drops):
-        sub = _subproblem(problem, keep)
-        stud = _studentized(sub, x)
+    norms = np.linalg.norm(_project(problem, x)[0], axis=1)
+    iterations = 0
+    scale = np.inf
+    for _ in range(4):
+        # The loss scale follows the noise, re-estimated from each fit's residuals: a
+        # start dragged by a mis-click looks noisy, and a first scale set from it would
+        # leave the mis-click too much pull.
+        new_scale = opts.robust_scale * max(_robust_sigma(norms, problem), 0.15)
+        if new_scale > 0.9 * scale:
+            break
+        scale = new_scale
+        x, its, _ = _bundle_adjust(problem, x, scale_px=scale, tolerance=1e-6)
+        iterations += its
+        norms = np.linalg.norm(_project(problem, x)[0], axis=1)
+    limit = max(opts.suspect_factor * _robust_sigma(norms, problem), opts.suspect_min_px)
+    keep = norms <= limit
+    if not _still_determined(problem, keep):
+        keep = np.ones_like(keep)
+
+    def least_squares(x: _Params, keep: NDArray[np.bool_]) -> tuple[_Params, bool]:
+        nonlocal iterations
+        x, its, converged = _bundle_adjust(
+            _subproblem(problem, keep), x, scale_px=1e6, tolerance=1e-12
+        )
+        iterations += its
+        return x, converged
+
+    x, converged = least_squares(x, keep)
+    sigma = 1.0
+    for _ in range(max(1, problem.fi.shape[0] // 10)):
+        stud = _studentized(_subproblem(problem, keep), x)
         sigma = float(np.median(stud)) / _RAYLEIGH_MEDIAN
         worst = int(np.argmax(stud))
         if stud[worst] <= max(opts.suspect_factor * sigma, opts.suspect_min_px):
@@ -614,10 +640,13 @@ def _refine(
         if not _still_determined(problem, candidate):
             break
         keep = candidate
-        x, its, converged = _bundle_adjust(
-            _subproblem(problem, keep), x, scale_px=1e6, tolerance=1e-12
-        )
-        iterations += its
+        x, converged = least_squares(x, keep)
+    if not keep.all():
+        norms = np.linalg.norm(_project(problem, x)[0], axis=1)
+        back = ~keep & (norms <= max(opts.suspect_factor * sigma, opts.suspect_min_px))
+        if back.any():
+            keep = keep | back
+            x, converged = least_squares(x, keep)
     return x, keep, iterations, converged
 
 

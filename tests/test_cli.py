@@ -1,0 +1,191 @@
+"""The ``facesdk`` command: exit codes, one-line errors, outputs written whole or not at all."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+import pytest
+
+from .test_marks import CASES, _edit
+
+SCRIPT = Path(sys.executable).with_name("facesdk")
+
+
+def run(*args: str | Path, cwd: Path | None = None) -> subprocess.CompletedProcess[str]:
+    return subprocess.run(
+        [str(SCRIPT), *map(str, args)],
+        capture_output=True,
+        text=True,
+        cwd=cwd,
+        timeout=120,
+        check=False,
+    )
+
+
+def test_script_is_installed_and_has_help() -> None:
+    assert SCRIPT.exists()
+    for sub in (
+        [],
+        ["reconstruct"],
+        ["marks"],
+        ["marks", "check"],
+        ["marks", "import", "labelme"],
+        ["marks", "import", "csv"],
+        ["demo"],
+    ):
+        out = run(*sub, "--help")
+        assert out.returncode == 0, out.stderr
+        assert "usage: facesdk" in out.stdout
+    assert run("--version").stdout.startswith("facesdk ")
+    assert run("nonsense").returncode == 2
+
+
+def test_reconstruct_writes_json_and_overlays(tmp_path: Path, marks_doc: dict[str, Any]) -> None:
+    marks = tmp_path / "marks.json"
+    marks.write_text(json.dumps(marks_doc))
+    out = run("reconstruct", marks, "-o", tmp_path / "rec.json", "--overlay", tmp_path / "ov")
+    assert out.returncode == 0, out.stderr
+    doc = json.loads((tmp_path / "rec.json").read_text())
+    assert doc["version"] == 1 and len(doc["views"]) == 5
+    pictures = sorted((tmp_path / "ov").glob("*.png"))
+    assert [p.name for p in pictures] == [
+        "00_front.png",
+        "01_forehead.png",
+        "02_chin.png",
+        "03_right.png",
+        "04_left.png",
+    ]
+    image = cv2.imread(str(pictures[0]))
+    w, h = marks_doc["images"][0]["width"], marks_doc["images"][0]["height"]
+    scale = min(1.0, 2048 / max(w, h))
+    assert image.shape[:2] == (round(h * scale), round(w * scale))
+
+
+def test_overlay_marks_suspects_in_red(tmp_path: Path, marks_doc: dict[str, Any]) -> None:
+    front = marks_doc["images"][0]
+    front["marks"]["nose_tip"][0] += 40
+    marks = tmp_path / "marks.json"
+    marks.write_text(json.dumps(marks_doc))
+    out = run("reconstruct", marks, "-o", tmp_path / "rec.json", "--overlay", tmp_path / "ov")
+    assert out.returncode == 0, out.stderr
+    assert "suspect: front nose_tip" in out.stdout
+    image = cv2.imread(str(tmp_path / "ov" / "00_front.png"))
+    scale = min(1.0, 2048 / max(front["width"], front["height"]))
+    x, y = (round(c * scale) for c in front["marks"]["nose_tip"])
+    patch = image[y - 12 : y + 13, x - 12 : x + 13].reshape(-1, 3).astype(int)
+    reddish = (patch[:, 2] > 180) & (patch[:, 1] < 90) & (patch[:, 0] < 90)
+    assert reddish.sum() > 5
+
+
+@pytest.mark.parametrize("how", sorted(CASES))
+def test_bad_marks_exit_2_with_one_line(
+    tmp_path: Path, marks_doc: dict[str, Any], how: str
+) -> None:
+    marks = tmp_path / "marks.json"
+    marks.write_text(json.dumps(_edit(marks_doc, how)))
+    output = tmp_path / "rec.json"
+    out = run("reconstruct", marks, "-o", output, "--overlay", tmp_path / "ov")
+    assert out.returncode == 2
+    lines = out.stderr.strip().splitlines()
+    assert len(lines) == 1, out.stderr
+    assert str(marks) in lines[0] and CASES[how][0] in lines[0]
+    assert "Traceback" not in out.stderr
+    assert not output.exists() and not (tmp_path / "ov").exists()
+    assert list(tmp_path.iterdir()) == [marks]  # no temporary files left either
+
+
+def test_not_json_and_missing_file(tmp_path: Path) -> None:
+    bad = tmp_path / "marks.json"
+    bad.write_text("{nope")
+    for target in (bad, tmp_path / "absent.json"):
+        out = run("reconstruct", target, "-o", tmp_path / "rec.json")
+        assert out.returncode == 2 and str(target) in out.stderr and "Traceback" not in out.stderr
+    assert not (tmp_path / "rec.json").exists()
+
+
+def test_degenerate_marks_exit_2(tmp_path: Path, marks_doc: dict[str, Any]) -> None:
+    img = marks_doc["images"][0]
+    for i, n in enumerate(img["marks"]):
+        img["marks"][n] = [100.0 + 10 * i, 200.0 + 5 * i]
+    marks = tmp_path / "marks.json"
+    marks.write_text(json.dumps(marks_doc))
+    out = run("reconstruct", marks, "-o", tmp_path / "rec.json")
+    assert out.returncode == 2
+    assert "view front" in out.stderr and "line" in out.stderr
+    assert not (tmp_path / "rec.json").exists()
+
+
+def test_marks_check_prints_the_table(tmp_path: Path, marks_doc: dict[str, Any]) -> None:
+    marks = tmp_path / "marks.json"
+    marks.write_text(json.dumps(marks_doc))
+    out = run("marks", "check", marks)
+    assert out.returncode == 0
+    assert "valid, 5 photos" in out.stdout
+    assert "nose_tip" in out.stdout and "not marked" in out.stdout
+    del marks_doc["images"][1]["marks"]["nose_tip"]
+    for img in marks_doc["images"][2:]:
+        img["marks"].pop("nose_tip", None)
+    marks.write_text(json.dumps(marks_doc))
+    out = run("marks", "check", marks)
+    assert out.returncode == 2 and "nose_tip" in out.stderr
+
+
+def test_import_csv_and_labelme(tmp_path: Path, marks_doc: dict[str, Any]) -> None:
+    rows = ["view,landmark,x,y"]
+    sizes = []
+    for img in marks_doc["images"]:
+        rows += [f"{img['view']},{n},{x},{y}" for n, (x, y) in img["marks"].items()]
+        sizes += ["--size", f"{img['view']}={img['width']}x{img['height']}"]
+    (tmp_path / "m.csv").write_text("\n".join(rows) + "\n")
+    out = run("marks", "import", "csv", tmp_path / "m.csv", "-o", tmp_path / "a.json", *sizes)
+    assert out.returncode == 0, out.stderr
+    files = []
+    for img in marks_doc["images"]:
+        doc = {
+            "shapes": [
+                {"label": n, "points": [xy], "shape_type": "point"}
+                for n, xy in img["marks"].items()
+            ],
+            "imageWidth": img["width"],
+            "imageHeight": img["height"],
+            "imagePath": "",
+        }
+        path = tmp_path / f"lm_{img['view']}.json"
+        path.write_text(json.dumps(doc))
+        files.append(f"{img['view']}={path}")
+    out = run("marks", "import", "labelme", *files, "-o", tmp_path / "b.json")
+    assert out.returncode == 0, out.stderr
+    a = json.loads((tmp_path / "a.json").read_text())
+    b = json.loads((tmp_path / "b.json").read_text())
+    assert a["images"] == b["images"]
+    out = run(
+        "marks",
+        "import",
+        "csv",
+        tmp_path / "m.csv",
+        "-o",
+        tmp_path / "c.json",
+        "--size",
+        "front=12",
+    )
+    assert out.returncode == 2 and "WIDTHxHEIGHT" in out.stderr
+    assert not (tmp_path / "c.json").exists()
+
+
+def test_demo_runs_the_sample_subject(tmp_path: Path) -> None:
+    out = run("demo", "-o", tmp_path / "demo")
+    assert out.returncode == 0, out.stderr
+    for name in ("marks.json", "reconstruction.json", "truth.json"):
+        assert (tmp_path / "demo" / name).is_file()
+    assert len(list((tmp_path / "demo" / "overlays").glob("*.png"))) == 5
+    error_mm = float(out.stdout.split("known head: ")[1].split(" mm")[0])
+    assert error_mm < 1.5
+    rec = json.loads((tmp_path / "demo" / "reconstruction.json").read_text())
+    truth = json.loads((tmp_path / "demo" / "truth.json").read_text())
+    assert np.isfinite(rec["rms_px"]) and len(truth["cameras"]) == 5

@@ -1,0 +1,242 @@
+"""The reconstruction (paper §2.1) on synthetic subjects whose truth is known."""
+
+from __future__ import annotations
+
+import copy
+import json
+from typing import Any
+
+import numpy as np
+import pytest
+
+import facesdk
+from facesdk import LANDMARKS, ReconstructionError
+from facesdk.reconstruct import Reconstruction
+from facesdk.synthetic import synthetic_subject
+
+from .helpers import scipy_bundle_adjustment, similarity_error
+
+SEEDS = range(100, 116)
+
+
+@pytest.fixture(scope="module")
+def sweep() -> list[dict[str, Any]]:
+    """Ours (refined and paper-only) and the scipy peer on the same 16 subjects."""
+    rows = []
+    for seed in SEEDS:
+        s = synthetic_subject(seed)
+        ours = facesdk.reconstruct(s.marks)
+        paper = facesdk.reconstruct(s.marks, refine=False)
+        peer = scipy_bundle_adjustment(s)
+        rows.append(
+            {
+                "subject": s,
+                "ours": ours,
+                "paper": paper,
+                "e_ours": similarity_error(ours.points, s.points),
+                "e_paper": similarity_error(paper.points, s.points),
+                "e_peer": similarity_error(peer.points, s.points),
+            }
+        )
+    return rows
+
+
+def test_accuracy_matches_a_full_bundle_adjustment(sweep: list[dict[str, Any]]) -> None:
+    ours = np.array([r["e_ours"] for r in sweep])
+    peer = np.array([r["e_peer"] for r in sweep])
+    assert np.median(ours) <= 1.10 * np.median(peer)
+    assert np.all(ours <= 2.0 * peer)
+    # 1 px noise on 12-megapixel photos: sub-millimetre points.
+    assert np.median(ours) < 0.6e-3
+
+
+def test_paper_alone_is_close_and_never_diverges(sweep: list[dict[str, Any]]) -> None:
+    paper = np.array([r["e_paper"] for r in sweep])
+    peer = np.array([r["e_peer"] for r in sweep])
+    assert np.median(paper) <= 2.0 * np.median(peer)
+    assert paper.max() < 3e-3
+    for r in sweep:
+        assert not r["paper"].refined
+        assert r["paper"].iterations <= 50
+
+
+def test_reprojection_error_is_the_noise(sweep: list[dict[str, Any]]) -> None:
+    # Per-mark 2-D residual norms of a fit with ~60 unknowns to ~120 numbers are the
+    # 1 px noise shrunk by the redundancy: RMS about sqrt(2 * 0.5) ≈ 1 px.
+    rms = np.array([r["ours"].rms_px for r in sweep])
+    assert 0.6 < np.median(rms) < 1.3
+    for r in sweep:
+        s, rec = r["subject"], r["ours"]
+        for img, pose in zip(s.marks["images"], rec.views, strict=True):
+            names = [n for n in LANDMARKS if n in img["marks"]]
+            uv = pose.project(rec.points[[LANDMARKS.index(n) for n in names]])
+            err = np.linalg.norm(uv - np.array([img["marks"][n] for n in names]), axis=1)
+            np.testing.assert_allclose(err, [pose.residuals_px[n] for n in names], atol=1e-6)
+
+
+def test_head_frame_conventions(sweep: list[dict[str, Any]]) -> None:
+    for r in sweep:
+        rec: Reconstruction = r["ours"]
+        P = {n: rec.point(n) for n in LANDMARKS}
+        np.testing.assert_allclose(rec.points.mean(axis=0), 0.0, atol=1e-9)
+        ipd = np.linalg.norm(P["left_pupil"] - P["right_pupil"]) * 1000
+        assert ipd == pytest.approx(r["subject"].ipd_mm, rel=1e-6)
+        assert P["left_pupil"][0] > P["right_pupil"][0]  # +X to the person's left
+        assert P["right_eyebrow_inner"][1] > P["lip_center"][1]  # +Y up
+        ears = np.mean([P[n][2] for n in LANDMARKS if "ear" in n])
+        assert P["nose_tip"][2] > ears + 0.05  # +Z out of the face: not the mirror
+        front = rec.views[0]
+        assert front.view == "front"
+        # The front camera looks at the face: its optical axis runs along -Z.
+        assert front.rotation[2] @ np.array([0.0, 0.0, -1.0]) > 0.9
+        np.testing.assert_allclose(front.rotation @ front.rotation.T, np.eye(3), atol=1e-9)
+        assert np.linalg.det(front.rotation) == pytest.approx(1.0)
+
+
+def test_cameras_match_the_truth(sweep: list[dict[str, Any]]) -> None:
+    for r in sweep[:6]:
+        s, rec = r["subject"], r["ours"]
+        # Align the reconstruction to the truth (rotation + translation, to scale).
+        a = rec.points - rec.points.mean(0)
+        b = s.points - s.points.mean(0)
+        u, _, vt = np.linalg.svd(b.T @ a)
+        rot = u @ vt
+        assert np.linalg.det(rot) > 0
+        for cam, pose in zip(s.cameras, rec.views, strict=True):
+            center = -pose.rotation.T @ pose.translation
+            center_true = cam.center - s.points.mean(0)
+            assert np.linalg.norm(rot @ center - center_true) < 0.05 * np.linalg.norm(center_true)
+            # The optical axis (third row of R) agrees to a degree or two.
+            axis = pose.rotation[2] @ rot.T
+            assert axis @ cam.rotation[2] > np.cos(np.radians(3.0))
+
+
+def test_unknown_focal_is_estimated() -> None:
+    errors, focal_errors, peers = [], [], []
+    for seed in range(200, 212):
+        s = synthetic_subject(seed, with_focal=False)
+        rec = facesdk.reconstruct(s.marks)
+        assert all(v.focal_estimated for v in rec.views)
+        assert len({round(v.focal_px, 6) for v in rec.views}) == 1  # shared
+        errors.append(similarity_error(rec.points, s.points))
+        peers.append(similarity_error(scipy_bundle_adjustment(s).points, s.points))
+        focal_errors.append(abs(rec.views[0].focal_px / s.cameras[0].focal_px - 1.0))
+    assert np.median(errors) <= 1.25 * np.median(peers)
+    assert np.median(focal_errors) < 0.10
+
+
+def test_a_misclick_is_named_and_does_not_drag_the_rest() -> None:
+    """A mark moved by 25 px is named first and barely moves the points.
+
+    Ears are left out: an ear is often seen from the front and from one profile only,
+    and a profile mark moved along the face's depth is then indistinguishable from an
+    ear at another depth (see the README's limits).
+    """
+    rng = np.random.default_rng(7)
+    named, ratios = 0, []
+    seeds = range(300, 312)
+    for seed in seeds:
+        s = synthetic_subject(seed)
+        clean = similarity_error(facesdk.reconstruct(s.marks).points, s.points)
+        doc = copy.deepcopy(s.marks)
+        counts = {n: sum(n in img["marks"] for img in doc["images"]) for n in LANDMARKS}
+        img = doc["images"][int(rng.integers(len(doc["images"])))]
+        name = str(rng.choice([n for n in img["marks"] if counts[n] >= 3 and "ear" not in n]))
+        angle = rng.uniform(0, 2 * np.pi)
+        x, y = img["marks"][name]
+        img["marks"][name] = [x + 25 * np.cos(angle), y + 25 * np.sin(angle)]
+        rec = facesdk.reconstruct(doc)
+        top = rec.suspect_marks[0] if rec.suspect_marks else {}
+        if (top.get("view"), top.get("landmark")) == (img["view"], name):
+            named += 1
+            assert top["residual_px"] > 15
+        ratios.append(similarity_error(rec.points, s.points) / clean)
+    assert named >= len(seeds) - 1
+    assert np.median(ratios) < 1.2
+    assert np.sum(np.array(ratios) > 1.5) <= 1
+
+
+def test_clean_marks_have_no_suspects(sweep: list[dict[str, Any]]) -> None:
+    flagged = sum(bool(r["ours"].suspect_marks) for r in sweep)
+    assert flagged <= 2
+
+
+def test_to_dict_is_the_documented_format(sweep: list[dict[str, Any]], tmp_path: Any) -> None:
+    rec = sweep[0]["ours"]
+    doc = rec.to_dict()
+    assert doc["version"] == 1 and doc["units"] == "m"
+    assert list(doc["points"]) == list(LANDMARKS)
+    for key in ("rms_px", "iterations", "converged", "suspect_marks", "views"):
+        assert key in doc
+    for v in doc["views"]:
+        for key in (
+            "view",
+            "rotation",
+            "translation",
+            "focal_px",
+            "focal_estimated",
+            "rms_px",
+            "residuals_px",
+        ):
+            assert key in v
+    path = rec.save(tmp_path / "reconstruction.json")
+    again = facesdk.load_reconstruction(path)
+    np.testing.assert_allclose(again.points, rec.points, atol=1e-7)
+    for a, b in zip(again.views, rec.views, strict=True):
+        np.testing.assert_allclose(a.rotation, b.rotation, atol=1e-8)
+        np.testing.assert_allclose(a.project(rec.points), b.project(rec.points), atol=1e-3)
+    json.dumps(doc, allow_nan=False)
+
+
+def test_inputs_other_than_a_path(sweep: list[dict[str, Any]], tmp_path: Any) -> None:
+    s = sweep[0]["subject"]
+    from_dict = facesdk.reconstruct(s.marks)
+    from_subject = facesdk.reconstruct(facesdk.load_marks(s.marks))
+    path = tmp_path / "marks.json"
+    path.write_text(json.dumps(s.marks))
+    from_path = facesdk.reconstruct(path)
+    np.testing.assert_allclose(from_dict.points, from_subject.points)
+    np.testing.assert_allclose(from_dict.points, from_path.points)
+    bigger = facesdk.reconstruct(s.marks, ipd_mm=70.0)
+    ipd = np.linalg.norm(bigger.point("left_pupil") - bigger.point("right_pupil"))
+    assert ipd == pytest.approx(0.070)
+
+
+def test_two_views_are_enough_to_try() -> None:
+    s = synthetic_subject(5)
+    doc = copy.deepcopy(s.marks)
+    doc["images"] = [doc["images"][0], doc["images"][4]]  # front and left
+    for img in doc["images"]:
+        img["marks"] = dict(s.marks["images"][0]["marks"]) if False else img["marks"]
+    shared = set(doc["images"][0]["marks"]) & set(doc["images"][1]["marks"])
+    for img in doc["images"]:
+        img["marks"] = {n: xy for n, xy in img["marks"].items() if n in shared}
+    # Only landmarks seen in both photos can be reconstructed; the rest are an error.
+    with pytest.raises(facesdk.MarksError, match="at least 2 photos"):
+        facesdk.reconstruct(doc)
+
+
+def _degenerate(kind: str) -> dict[str, Any]:
+    s = synthetic_subject(11)
+    doc = copy.deepcopy(s.marks)
+    if kind == "collinear":
+        img = doc["images"][0]
+        for i, n in enumerate(img["marks"]):
+            img["marks"][n] = [100.0 + 10 * i, 200.0 + 5 * i]
+    elif kind == "same_photo":
+        for img in doc["images"][1:]:
+            img["marks"] = {n: doc["images"][0]["marks"][n] for n in doc["images"][0]["marks"]}
+            img["width"], img["height"] = doc["images"][0]["width"], doc["images"][0]["height"]
+    return doc
+
+
+def test_collinear_marks_are_an_error() -> None:
+    with pytest.raises(ReconstructionError, match="view front: the marks lie on a line"):
+        facesdk.reconstruct(_degenerate("collinear"))
+
+
+def test_photos_from_one_direction_are_an_error() -> None:
+    doc = _degenerate("same_photo")
+    # Every landmark of the front photo, copied into every view.
+    with pytest.raises((ReconstructionError, facesdk.MarksError)):
+        facesdk.reconstruct(doc)
