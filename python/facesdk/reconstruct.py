@@ -452,7 +452,7 @@ def _paper_iteration(
             prev = current[k]
             # Step 3: rescale the original measurements with the current estimate.
             st = _step(
-                p, p * prev.depth[:, None], mk, focal, prev.affine, iterations=20, tolerance=1e-7
+                p, p * prev.depth[:, None], mk, focal, prev.affine, iterations=3, tolerance=1e-7
             )
             # Keep the branch: the factorization is defined only up to a mirror, so take
             # the version of the new shape that is a rotation of the previous one (the
@@ -553,13 +553,15 @@ def _bundle_adjust(
     return _Params(R, t, X, focal), its, converged
 
 
-def _studentized(pr: _Problem, x: _Params) -> Array:
-    """Studentized residual norms (V,): each residual divided by its own spread.
+def _studentized(pr: _Problem, x: _Params, keep: NDArray[np.bool_]) -> Array:
+    """Studentized residual norms (V,) of a least-squares fit to the marks in ``keep``.
 
     A mark that is one of few to fix its point (a profile photo fixing an ear's depth)
     pulls the fit toward itself and leaves a small residual; ``rᵀ (I − h)⁻¹ r`` with the
-    2×2 leverage h = J_X (Σ J_Xᵀ J_X)⁻¹ J_Xᵀ of the point undoes that, so every mark is
-    judged on the same scale. The cameras, each fixed by many marks, are taken as known.
+    2×2 leverage h = J_X (Σ J_Xᵀ J_X)⁻¹ J_Xᵀ of its point undoes that, so every mark is
+    judged on the same scale. A mark left out of the fit is judged by its prediction
+    error instead, ``rᵀ (I + h)⁻¹ r``. The cameras, each fixed by many marks, are taken
+    as known.
     """
     r, Y = _project(pr, x)
     iz = 1.0 / Y[:, 2]
@@ -571,12 +573,13 @@ def _studentized(pr: _Problem, x: _Params) -> Array:
     JX = A @ x.R[pr.fi]
     JtJ = JX.transpose(0, 2, 1) @ JX
     H = np.zeros((x.X.shape[0], 3, 3))
-    np.add.at(H, pr.ni, JtJ)
+    np.add.at(H, pr.ni[keep], JtJ[keep])
     Hinv = np.linalg.inv(H + 1e-12 * np.eye(3))
     h = JX @ Hinv[pr.ni] @ JX.transpose(0, 2, 1)
-    # Redundancy matrix I − h, its eigenvalues kept away from 0 (a mark that alone fixes
+    sign = np.where(keep, -1.0, 1.0)[:, None, None]
+    # Redundancy matrix I ∓ h, its eigenvalues kept away from 0 (a mark that alone fixes
     # a direction has no redundancy there and cannot be tested along it).
-    w, v = np.linalg.eigh(np.eye(2) - h)
+    w, v = np.linalg.eigh(np.eye(2) + sign * h)
     w = np.maximum(w, 0.05)
     rv = np.einsum("vji,vj->vi", v, r)
     out: Array = np.sqrt(np.sum(rv * rv / w, axis=1))
@@ -588,29 +591,22 @@ def _refine(
 ) -> tuple[_Params, NDArray[np.bool_], int, bool]:
     """The refinement after the paper's iteration: robust fit, then data snooping.
 
-    1. Cauchy-robust bundle adjustments from the paper's solution, the loss scale set
-       from the noise of the previous fit until it settles, so a mis-click cannot drag
-       the fit far; marks whose residual then stands above ``suspect_factor`` times the
-       noise are set aside.
+    1. A Cauchy-robust bundle adjustment from the paper's solution, its scale set from
+       the noise of that solution and then once more from the noise of the robust fit,
+       so a mis-click cannot drag the fit far; marks whose residual then stands above
+       ``suspect_factor`` times the noise are set aside.
     2. Least squares on the marks kept, dropping one at a time the mark whose
        studentized residual stands above ``suspect_factor`` times the noise (Baarda's
        data snooping), and refitting.
-    3. Marks set aside that agree with the final fit are taken back.
+    3. Marks set aside whose prediction error is within that bound are taken back.
 
     With nothing wrong this is a plain bundle adjustment, as accurate as any method
     that uses the same marks.
     """
     norms = np.linalg.norm(_project(problem, x)[0], axis=1)
     iterations = 0
-    scale = np.inf
-    for _ in range(4):
-        # The loss scale follows the noise, re-estimated from each fit's residuals: a
-        # start dragged by a mis-click looks noisy, and a first scale set from it would
-        # leave the mis-click too much pull.
-        new_scale = opts.robust_scale * max(_robust_sigma(norms, problem), 0.15)
-        if new_scale > 0.9 * scale:
-            break
-        scale = new_scale
+    for _ in range(2):
+        scale = opts.robust_scale * max(_robust_sigma(norms, problem), 0.15)
         x, its, _ = _bundle_adjust(problem, x, scale_px=scale, tolerance=1e-6)
         iterations += its
         norms = np.linalg.norm(_project(problem, x)[0], axis=1)
@@ -628,25 +624,27 @@ def _refine(
         return x, converged
 
     x, converged = least_squares(x, keep)
-    sigma = 1.0
-    for _ in range(max(1, problem.fi.shape[0] // 10)):
-        stud = _studentized(_subproblem(problem, keep), x)
-        sigma = float(np.median(stud)) / _RAYLEIGH_MEDIAN
-        worst = int(np.argmax(stud))
-        if stud[worst] <= max(opts.suspect_factor * sigma, opts.suspect_min_px):
-            break
-        candidate = keep.copy()
-        candidate[np.flatnonzero(keep)[worst]] = False
-        if not _still_determined(problem, candidate):
-            break
-        keep = candidate
-        x, converged = least_squares(x, keep)
-    if not keep.all():
-        norms = np.linalg.norm(_project(problem, x)[0], axis=1)
-        back = ~keep & (norms <= max(opts.suspect_factor * sigma, opts.suspect_min_px))
+    for _ in range(problem.fi.shape[0] // 5):
+        stud = _studentized(problem, x, keep)
+        bound = max(
+            opts.suspect_factor * float(np.median(stud[keep])) / _RAYLEIGH_MEDIAN,
+            opts.suspect_min_px,
+        )
+        back = ~keep & (stud <= bound)
+        kept_stud = np.where(keep, stud, -np.inf)
+        worst = int(np.argmax(kept_stud))
         if back.any():
+            # Take back marks that agree with the fit before testing any further.
             keep = keep | back
-            x, converged = least_squares(x, keep)
+        elif kept_stud[worst] > bound:
+            candidate = keep.copy()
+            candidate[worst] = False
+            if not _still_determined(problem, candidate):
+                break
+            keep = candidate
+        else:
+            break
+        x, converged = least_squares(x, keep)
     return x, keep, iterations, converged
 
 
