@@ -15,10 +15,10 @@ from typing import Any
 
 import numpy as np
 import pytest
+from tests.helpers import scipy_bundle_adjustment, similarity_error
 
 import facesdk
 from facesdk.synthetic import synthetic_subject
-from tests.helpers import scipy_bundle_adjustment, similarity_error
 
 pytestmark = pytest.mark.bench
 
@@ -50,15 +50,18 @@ def test_side_by_side(known_focal: bool) -> None:
         dt, rec = _best_time(lambda subject=subject: facesdk.reconstruct(subject))
         t_ours.append(dt)
         e_ours.append(similarity_error(rec.points, s.points))
-        e_paper.append(similarity_error(facesdk.reconstruct(subject, refine=False).points, s.points))
+        e_paper.append(
+            similarity_error(facesdk.reconstruct(subject, refine=False).points, s.points)
+        )
         # The peer always gets the true focal length.
         dt, peer = _best_time(lambda s=s: scipy_bundle_adjustment(s))
         t_peer.append(dt)
         e_peer.append(similarity_error(peer.points, s.points))
         f_err.append(abs(rec.views[0].focal_px / s.cameras[0].focal_px - 1.0))
     mm = 1000.0
+    focal = "known" if known_focal else "unknown to facesdk"
     _table(
-        f"reconstruct, {len(SUBJECTS)} subjects, focal {'known' if known_focal else 'unknown to facesdk'}",
+        f"reconstruct, {len(SUBJECTS)} subjects, focal {focal}",
         [
             ("3-D error median (mm)", np.median(e_ours) * mm, np.median(e_peer) * mm),
             ("3-D error worst (mm)", np.max(e_ours) * mm, np.max(e_peer) * mm),

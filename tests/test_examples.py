@@ -1,0 +1,47 @@
+"""The scripts in examples/ run as documented."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+from typing import Any
+
+EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
+
+
+def _run(*args: str | Path) -> subprocess.CompletedProcess[str]:
+    return subprocess.run(
+        [sys.executable, *map(str, args)], capture_output=True, text=True, timeout=120, check=False
+    )
+
+
+def test_reconstruct_marks(tmp_path: Path, marks_doc: dict[str, Any]) -> None:
+    path = tmp_path / "marks.json"
+    path.write_text(json.dumps(marks_doc))
+    out = _run(EXAMPLES / "reconstruct_marks.py", path)
+    assert out.returncode == 0, out.stderr
+    assert "nose_tip" in out.stdout and "rms" in out.stdout
+
+
+def test_backend_worker_survives_bad_jobs(tmp_path: Path, marks_doc: dict[str, Any]) -> None:
+    good = tmp_path / "good.json"
+    good.write_text(json.dumps(marks_doc))
+    bad = tmp_path / "bad.json"
+    marks_doc["images"][0]["marks"]["nose_tipp"] = [1, 1]
+    bad.write_text(json.dumps(marks_doc))
+    out = _run(EXAMPLES / "backend_worker.py", good, bad)
+    assert out.returncode == 0, out.stderr
+    lines = out.stdout.strip().splitlines()
+    assert lines[0].startswith(f"{good}: rms ")
+    assert lines[1].startswith(f"{bad}: <dict>: images[0]") and "nose_tip" in lines[1]
+
+
+def test_readme_figure(tmp_path: Path) -> None:
+    out = _run(EXAMPLES / "readme_figure.py", tmp_path / "fig.png")
+    assert out.returncode == 0, out.stderr
+    import cv2
+
+    image = cv2.imread(str(tmp_path / "fig.png"))
+    assert image.shape == (480, 960, 3)
