@@ -71,7 +71,8 @@ fn project(p: &BundleProblem<'_>, s: &BundleState, i: usize) -> Option<([f64; 2]
     let rx = mat_vec(&s.rotations[f], &s.points[n]);
     let t = s.translations[f];
     let y = [rx[0] + t[0], rx[1] + t[1], rx[2] + t[2]];
-    if !(y[2] > 0.0) {
+    // NaN compares false, so it is rejected along with points behind the camera.
+    if y[2].is_nan() || y[2] <= 0.0 {
         return None;
     }
     let fl = s.focal[f];

@@ -38,7 +38,7 @@ impl Square {
             for k in 0..j {
                 d -= a[j * n + k] * a[j * n + k];
             }
-            if !(d > 0.0) || !d.is_finite() {
+            if !d.is_finite() || d <= 0.0 {
                 return false;
             }
             let d = d.sqrt();
@@ -76,7 +76,8 @@ pub(crate) fn inv3(m: &M3) -> Option<M3> {
     let c02 = m[1][0] * m[2][1] - m[1][1] * m[2][0];
     let det = m[0][0] * c00 + m[0][1] * c01 + m[0][2] * c02;
     let scale = m[0][0].abs() + m[1][1].abs() + m[2][2].abs();
-    if !(det.abs() > 1e-300 && det.abs() > 1e-14 * scale * scale * scale) {
+    let floor = (1e-14 * scale * scale * scale).max(1e-300);
+    if det.is_nan() || det.abs() <= floor {
         return None;
     }
     let inv_det = 1.0 / det;

@@ -22,6 +22,9 @@
 //! All arithmetic is `f64`: the problems are small, and conditioning matters more than
 //! speed per flop.
 
+// Index loops over small fixed-size matrices read like the formulas they implement.
+#![allow(clippy::needless_range_loop)]
+
 mod bundle;
 mod dense;
 mod error;

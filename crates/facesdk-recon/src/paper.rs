@@ -71,7 +71,7 @@ fn metric_upgrade(m: &[[[f64; 3]; 2]]) -> Option<M3> {
         std::array::from_fn(|i| b[i])
     };
     let scale: f64 = (0..6).map(|i| norm_row[i] * l[i]).sum();
-    if !(scale.abs() > 1e-300) {
+    if scale.is_nan() || scale.abs() <= 1e-300 {
         return None;
     }
     let l = l.map(|v| v / scale);
@@ -92,7 +92,7 @@ fn inv3_general(m: &M3) -> Option<M3> {
     let det = m[0][0] * (m[1][1] * m[2][2] - m[1][2] * m[2][1])
         - m[0][1] * (m[1][0] * m[2][2] - m[1][2] * m[2][0])
         + m[0][2] * (m[1][0] * m[2][1] - m[1][1] * m[2][0]);
-    if !(det.abs() > 1e-300) {
+    if det.is_nan() || det.abs() <= 1e-300 {
         return None;
     }
     let d = 1.0 / det;
