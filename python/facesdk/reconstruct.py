@@ -1,23 +1,29 @@
 """3-D feature points and camera poses from marked photos (Erdem, §2.1).
 
-The paper's iteration, with the readings of docs/PAPER-NOTES.md:
+The paper's iteration, on measurements taken relative to the principal point and
+divided by the focal length (E = 1/F):
 
 1. Factor the (rescaled) measurements under orthography with missing marks,
-   ``q ≈ M S + t``, with the translation estimated jointly (alternating least squares),
-   then upgrade to a metric shape with the scaled-orthographic constraints.
+   ``q ≈ M S + t``, the translation estimated with the motion (not from centroids of
+   the visible marks, which with missing marks are not the image of the 3-D centroid),
+   then upgrade to a metric shape with the scaled-orthographic constraints, clipping
+   the Gram matrix's eigenvalues when noise makes it indefinite.
 2. Compute the distance ratio ``λ^f`` of every photo from the perspective equations.
-3. Rescale the original measurements, ``p ← p (λ^f + S·K^f)``, which makes them
+3. Rescale the *original* measurements, ``p ← p (λ^f + S·K^f)``, which makes them
    orthographic in the unknowns, and repeat, up to 50 times or until the RMS error is
-   under 1 px. The best iterate is kept.
+   under 1 px. The iteration need not improve monotonically: the best iterate is kept.
 
 Orthography cannot tell a shape from its mirror in depth; the perspective terms can, so
-both branches are iterated and the one with the lower perspective error is kept.
+both branches are iterated, each kept consistent from pass to pass, and the one with
+the lower perspective error wins.
 
-facesdk then refines the result by minimising the perspective reprojection error over
-all poses, points and (when unknown) a shared focal length, with Levenberg–Marquardt,
-analytic Jacobians and a Cauchy loss so that one mis-click does not drag the rest. The
-result is expressed in the head frame (metres, +Y up, +Z out of the face, +X to the
-person's left), centred on the 14 points and scaled by the inter-pupillary distance.
+facesdk then refines the result (``refine=True``): a bundle adjustment of the
+perspective reprojection error over all poses, points and (when unknown) a shared focal
+length, first Cauchy-robust, then least squares with data snooping so a mis-click is
+set aside and reported. The result is in the head frame (metres, +Y up, +Z out of the
+face, +X to the person's left), centred on the 14 points and scaled by the
+inter-pupillary distance. The numeric kernels live in the Rust crate
+``facesdk-recon``; the control of the iteration is here.
 """
 
 from __future__ import annotations
@@ -51,7 +57,6 @@ __all__ = [
 ]
 
 Array = NDArray[np.float64]
-_N = len(LANDMARKS)
 _MIRROR = np.diag([1.0, 1.0, -1.0])
 _RP, _LP = LANDMARK_INDEX["right_pupil"], LANDMARK_INDEX["left_pupil"]
 _PAIRS = [
