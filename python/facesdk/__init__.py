@@ -20,6 +20,7 @@ from .errors import (
 from .landmarks import LANDMARKS, VIEWS
 from .marks import Subject, View, coverage_table, import_csv, import_labelme, load_marks, save_marks
 from .photos import PhotoInfo, load_photo, read_photo_info
+from .rig import Attachment, attach, deform
 from .reconstruct import (
     PaperOptions,
     Reconstruction,
@@ -32,6 +33,7 @@ __all__ = [
     "LANDMARKS",
     "VIEWS",
     "AdaptationError",
+    "Attachment",
     "ExportError",
     "FaceSdkError",
     "MarksError",
@@ -45,7 +47,9 @@ __all__ = [
     "View",
     "ViewPose",
     "__version__",
+    "attach",
     "coverage_table",
+    "deform",
     "errors",
     "import_csv",
     "import_labelme",

@@ -7,8 +7,10 @@ __all__ = [
     "ReconInputError",
     "RigInputError",
     "__version__",
+    "attach",
     "bundle_adjust",
     "control_normals",
+    "deform",
     "orthographic_step",
     "perspective_eval",
 ]
@@ -28,6 +30,23 @@ def control_normals(
     vertices: NDArray[np.float32], faces: NDArray[np.uint32]
 ) -> NDArray[np.float32]:
     """Unit normal at every node of a control mesh (paper §2.3, step 1)."""
+
+def attach(
+    geometry: NDArray[np.float32], control: NDArray[np.float32], faces: NDArray[np.uint32]
+) -> tuple[NDArray[np.uint32], NDArray[np.float32], NDArray[np.float32], NDArray[np.bool_]]:
+    """Attachment (triangle, weights, distance, fallback) of every geometry node (§2.3)."""
+
+def deform(
+    triangle: NDArray[np.uint32],
+    weights: NDArray[np.float32],
+    distance: NDArray[np.float32],
+    control_nodes: int,
+    control: NDArray[np.float32],
+    faces: NDArray[np.uint32],
+    *,
+    threads: int | None = None,
+) -> NDArray[np.float32]:
+    """The geometry nodes for moved control nodes (§2.4)."""
 
 def orthographic_step(
     q: _F64,

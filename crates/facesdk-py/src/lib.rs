@@ -2,11 +2,12 @@
 //! The logic lives in the other crates; do not add any here.
 
 use facesdk_recon::{Affine, BundleOptions, BundleProblem, BundleState, Mark, ReconError};
-use facesdk_rig::RigError;
+use facesdk_rig::{AttachmentRef, RigError};
 use glam::Vec3;
 use numpy::ndarray::{Array1, Array2, Array3};
 use numpy::{
-    IntoPyArray, PyArray1, PyArray2, PyArray3, PyReadonlyArray1, PyReadonlyArray2, PyReadonlyArray3,
+    IntoPyArray, PyArray1, PyArray2, PyArray3, PyArrayMethods, PyReadonlyArray1, PyReadonlyArray2,
+    PyReadonlyArray3, PyUntypedArrayMethods,
 };
 use pyo3::create_exception;
 use pyo3::exceptions::PyException;
@@ -273,6 +274,95 @@ fn bundle_adjust<'py>(
     ))
 }
 
+fn contiguous<'a, T: numpy::Element>(
+    array: &'a PyReadonlyArray2<'_, T>,
+    name: &str,
+    cols: usize,
+) -> PyResult<&'a [T]> {
+    let shape = array.shape();
+    if shape[1] != cols {
+        return Err(RigInputError::new_err(format!(
+            "{name}: expected shape (n, {cols}), got {shape:?}"
+        )));
+    }
+    array
+        .as_slice()
+        .map_err(|_| RigInputError::new_err(format!("{name}: must be C-contiguous")))
+}
+
+type AttachOut<'py> = (
+    Bound<'py, PyArray1<u32>>,
+    Bound<'py, PyArray2<f32>>,
+    Bound<'py, PyArray1<f32>>,
+    Bound<'py, PyArray1<bool>>,
+);
+
+/// Attach every geometry node to a control triangle (paper §2.3).
+#[pyfunction]
+fn attach<'py>(
+    py: Python<'py>,
+    geometry: PyReadonlyArray2<'py, f32>,
+    control: PyReadonlyArray2<'py, f32>,
+    faces: PyReadonlyArray2<'py, u32>,
+) -> PyResult<AttachOut<'py>> {
+    let g: &[Vec3] = bytemuck::cast_slice(contiguous(&geometry, "geometry", 3)?);
+    let c: &[Vec3] = bytemuck::cast_slice(contiguous(&control, "control", 3)?);
+    let f: &[[u32; 3]] = bytemuck::cast_slice(contiguous(&faces, "faces", 3)?);
+    let att = py
+        .detach(|| facesdk_rig::attach(g, c, f))
+        .map_err(rig_err)?;
+    let weights: Vec<f32> = att.weights.iter().flatten().copied().collect();
+    Ok((
+        Array1::from(att.triangle).into_pyarray(py),
+        Array2::from_shape_vec((att.distance.len(), 3), weights)
+            .map_err(|e| RigInputError::new_err(e.to_string()))?
+            .into_pyarray(py),
+        Array1::from(att.distance).into_pyarray(py),
+        Array1::from(att.fallback).into_pyarray(py),
+    ))
+}
+
+/// Move the geometry nodes with the control mesh (paper §2.4).
+#[pyfunction]
+#[pyo3(signature = (triangle, weights, distance, control_nodes, control, faces, *, threads=None))]
+#[allow(clippy::too_many_arguments)]
+fn deform<'py>(
+    py: Python<'py>,
+    triangle: PyReadonlyArray1<'py, u32>,
+    weights: PyReadonlyArray2<'py, f32>,
+    distance: PyReadonlyArray1<'py, f32>,
+    control_nodes: usize,
+    control: PyReadonlyArray2<'py, f32>,
+    faces: PyReadonlyArray2<'py, u32>,
+    threads: Option<usize>,
+) -> PyResult<Bound<'py, PyArray2<f32>>> {
+    let tri: &[u32] = triangle
+        .as_slice()
+        .map_err(|_| RigInputError::new_err("triangle: must be C-contiguous"))?;
+    let dist: &[f32] = distance
+        .as_slice()
+        .map_err(|_| RigInputError::new_err("distance: must be C-contiguous"))?;
+    let att = AttachmentRef {
+        triangle: tri,
+        weights: bytemuck::cast_slice(contiguous(&weights, "weights", 3)?),
+        distance: dist,
+        control_nodes,
+    };
+    let c: &[Vec3] = bytemuck::cast_slice(contiguous(&control, "control", 3)?);
+    let f: &[[u32; 3]] = bytemuck::cast_slice(contiguous(&faces, "faces", 3)?);
+    let out = PyArray2::<f32>::zeros(py, [tri.len(), 3], false);
+    {
+        let mut rw = out.readwrite();
+        let slice = rw
+            .as_slice_mut()
+            .map_err(|e| RigInputError::new_err(e.to_string()))?;
+        let nodes: &mut [Vec3] = bytemuck::cast_slice_mut(slice);
+        py.detach(|| facesdk_rig::deform_into(&att, c, f, threads, nodes))
+            .map_err(rig_err)?;
+    }
+    Ok(out)
+}
+
 /// The native core of facesdk.
 #[pymodule]
 fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
@@ -280,6 +370,8 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("RigInputError", m.py().get_type::<RigInputError>())?;
     m.add("ReconInputError", m.py().get_type::<ReconInputError>())?;
     m.add_function(wrap_pyfunction!(control_normals, m)?)?;
+    m.add_function(wrap_pyfunction!(attach, m)?)?;
+    m.add_function(wrap_pyfunction!(deform, m)?)?;
     m.add_function(wrap_pyfunction!(orthographic_step, m)?)?;
     m.add_function(wrap_pyfunction!(perspective_eval, m)?)?;
     m.add_function(wrap_pyfunction!(bundle_adjust, m)?)?;

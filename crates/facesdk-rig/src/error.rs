@@ -30,4 +30,38 @@ pub enum RigError {
     /// The mesh has no triangles.
     #[error("the mesh has no triangles")]
     Empty,
+    /// A geometry node's coordinate is NaN or infinite.
+    #[error("geometry node {node} has a non-finite coordinate")]
+    NonFiniteNode {
+        /// The offending node.
+        node: usize,
+    },
+    /// An attachment refers to a control triangle that does not exist.
+    #[error("attachment of node {node} refers to triangle {triangle}, but the control mesh has {triangle_count}")]
+    TriangleOutOfRange {
+        /// The geometry node.
+        node: usize,
+        /// The triangle it names.
+        triangle: u32,
+        /// How many triangles the control mesh has.
+        triangle_count: usize,
+    },
+    /// Arrays that must have one entry per geometry node differ in length.
+    #[error("{what}: expected {expected} entries, got {actual}")]
+    LengthMismatch {
+        /// Which array.
+        what: &'static str,
+        /// The length it must have.
+        expected: usize,
+        /// The length it has.
+        actual: usize,
+    },
+    /// The moved control mesh has a different number of nodes than the attachment's.
+    #[error("the control mesh has {actual} nodes, the attachment was made for {expected}")]
+    ControlSizeMismatch {
+        /// Nodes when attached.
+        expected: usize,
+        /// Nodes now.
+        actual: usize,
+    },
 }

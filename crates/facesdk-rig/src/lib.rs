@@ -2,8 +2,9 @@
 //!
 //! This crate implements the mesh side of Erdem's method ("A new method for generating
 //! 3-D face models for personalized user interaction"): the node normals of the control
-//! mesh (§2.3, step 1), on which the attachment of geometry nodes and their deformation
-//! (§2.4) are built.
+//! mesh (§2.3, step 1), the attachment of every geometry node to a control triangle
+//! ([`attach`], §2.3) and the deformation that moves the geometry with the control
+//! nodes ([`deform`], §2.4).
 //!
 //! # Conventions
 //! - Units are metres; the head frame is right-handed, +Y up, +Z out of the face, +X
@@ -14,8 +15,13 @@
 //!
 //! This crate does not depend on Python; the binding crate `facesdk-py` wraps it.
 
+mod attach;
+mod deform;
 mod error;
 mod mesh;
+mod spatial;
 
+pub use attach::{attach, Attachment, AttachmentRef};
+pub use deform::{deform, deform_into, validate_attachment};
 pub use error::RigError;
 pub use mesh::{control_normals, validate_mesh, TriangleIndex};

@@ -1,0 +1,427 @@
+//! Attachment of geometry nodes to control triangles (paper §2.3, steps 2 and 3).
+
+use glam::{DVec3, Vec3};
+use rayon::prelude::*;
+
+use crate::mesh::control_normals;
+use crate::spatial::KdTree;
+use crate::RigError;
+
+/// How every geometry node rides on the control mesh.
+///
+/// Node k sits at `P + d n_P` where `P = α A + β B + γ C` is a point of control
+/// triangle `triangle[k]` = (A, B, C), `weights[k]` = (α, β, γ) with α + β + γ = 1 and
+/// each in [0, 1], `n_P = α n_A + β n_B + γ n_C` the interpolated control normal (not
+/// normalized, exactly as the deformation uses it) and `d = distance[k]`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Attachment {
+    /// Control triangle of each node.
+    pub triangle: Vec<u32>,
+    /// Barycentric weights (α, β, γ) of each node's attachment point.
+    pub weights: Vec<[f32; 3]>,
+    /// Signed distance d along the interpolated normal.
+    pub distance: Vec<f32>,
+    /// Whether the node had no exact solution and got the fallback.
+    pub fallback: Vec<bool>,
+    /// Number of control nodes the attachment was made for.
+    pub control_nodes: usize,
+}
+
+impl Attachment {
+    /// Nodes that no control triangle's normal field reaches exactly.
+    #[must_use]
+    pub fn fallback_count(&self) -> usize {
+        self.fallback.iter().filter(|&&f| f).count()
+    }
+
+    /// A borrowed view, as [`crate::deform`] takes it.
+    #[must_use]
+    pub fn view(&self) -> AttachmentRef<'_> {
+        AttachmentRef {
+            triangle: &self.triangle,
+            weights: &self.weights,
+            distance: &self.distance,
+            control_nodes: self.control_nodes,
+        }
+    }
+}
+
+/// An attachment held elsewhere (numpy arrays, a store): what deformation needs.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct AttachmentRef<'a> {
+    /// Control triangle of each node.
+    pub triangle: &'a [u32],
+    /// Barycentric weights (α, β, γ) of each node.
+    pub weights: &'a [[f32; 3]],
+    /// Signed distance along the interpolated normal.
+    pub distance: &'a [f32],
+    /// Number of control nodes the attachment was made for.
+    pub control_nodes: usize,
+}
+
+/// Slack on the barycentric weights when accepting a solution, before clamping.
+const WEIGHT_SLACK: f64 = 1e-6;
+/// First number of nearest triangles tried per node.
+const FIRST_CANDIDATES: usize = 8;
+
+/// One attachment candidate.
+#[derive(Debug, Clone, Copy)]
+struct Candidate {
+    triangle: u32,
+    weights: [f64; 3],
+    d: f64,
+}
+
+/// Real roots of c3 d³ + c2 d² + c1 d + c0, polished by Newton steps.
+fn cubic_roots(c: [f64; 4]) -> ([f64; 3], usize) {
+    let [c0, c1, c2, c3] = c;
+    let scale = c0.abs().max(c1.abs()).max(c2.abs()).max(c3.abs());
+    let mut roots = [0.0; 3];
+    let mut n = 0;
+    if scale == 0.0 || !scale.is_finite() {
+        return (roots, 0);
+    }
+    let (c0, c1, c2, c3) = (c0 / scale, c1 / scale, c2 / scale, c3 / scale);
+    if c3.abs() < 1e-12 {
+        if c2.abs() < 1e-12 {
+            if c1.abs() > 1e-14 {
+                roots[0] = -c0 / c1;
+                n = 1;
+            }
+        } else {
+            let disc = c1 * c1 - 4.0 * c2 * c0;
+            if disc >= 0.0 {
+                // The numerically stable pair of quadratic roots.
+                let s = disc.sqrt();
+                let sign = if c1 >= 0.0 { 1.0 } else { -1.0 };
+                let q = -0.5 * (c1 + sign * s);
+                if q != 0.0 {
+                    roots[0] = q / c2;
+                    roots[1] = c0 / q;
+                    n = 2;
+                } else {
+                    roots[0] = 0.0;
+                    n = 1;
+                }
+            }
+        }
+    } else {
+        let (a, b, cc) = (c2 / c3, c1 / c3, c0 / c3);
+        let p = b - a * a / 3.0;
+        let q = 2.0 * a * a * a / 27.0 - a * b / 3.0 + cc;
+        let disc = 0.25 * q * q + p * p * p / 27.0;
+        let shift = -a / 3.0;
+        if disc > 0.0 {
+            let s = disc.sqrt();
+            roots[0] = (-0.5 * q + s).cbrt() + (-0.5 * q - s).cbrt() + shift;
+            n = 1;
+        } else {
+            let r = (-p / 3.0).max(0.0).sqrt();
+            let arg = if r > 0.0 {
+                (-0.5 * q / (r * r * r)).clamp(-1.0, 1.0)
+            } else {
+                0.0
+            };
+            let phi = arg.acos();
+            for (k, root) in roots.iter_mut().enumerate() {
+                *root =
+                    2.0 * r * ((phi - 2.0 * std::f64::consts::PI * k as f64) / 3.0).cos() + shift;
+            }
+            n = 3;
+        }
+    }
+    for root in roots.iter_mut().take(n) {
+        for _ in 0..3 {
+            let x = *root;
+            let f = ((c3 * x + c2) * x + c1) * x + c0;
+            let df = (3.0 * c3 * x + 2.0 * c2) * x + c1;
+            if df == 0.0 {
+                break;
+            }
+            *root = x - f / df;
+        }
+    }
+    (roots, n)
+}
+
+fn det(a: DVec3, b: DVec3, c: DVec3) -> f64 {
+    a.dot(b.cross(c))
+}
+
+/// Every exact attachment of `q` to triangle (a, b, c) with node normals (na, nb, nc):
+/// the roots d of det[A_d − C_d, B_d − C_d, Q − C_d] = 0 (a cubic, since each column
+/// is linear in d) whose barycentric weights lie in [0, 1]; the smallest |d| wins.
+fn solve_triangle(q: DVec3, corners: [DVec3; 3], normals: [DVec3; 3]) -> Option<([f64; 3], f64)> {
+    let [a, b, c] = corners;
+    let [na, nb, nc] = normals;
+    let (u0, u1) = (a - c, na - nc);
+    let (v0, v1) = (b - c, nb - nc);
+    let (w0, w1) = (q - c, -nc);
+    let coeffs = [
+        det(u0, v0, w0),
+        det(u1, v0, w0) + det(u0, v1, w0) + det(u0, v0, w1),
+        det(u1, v1, w0) + det(u1, v0, w1) + det(u0, v1, w1),
+        det(u1, v1, w1),
+    ];
+    let (roots, n) = cubic_roots(coeffs);
+    let mut best: Option<([f64; 3], f64)> = None;
+    for &d in roots.iter().take(n) {
+        let e1 = u0 + u1 * d;
+        let e2 = v0 + v1 * d;
+        let w = w0 + w1 * d;
+        let (g11, g12, g22) = (e1.dot(e1), e1.dot(e2), e2.dot(e2));
+        let det2 = g11 * g22 - g12 * g12;
+        if det2 <= 1e-24 * g11.max(g22).powi(2) {
+            continue;
+        }
+        let (r1, r2) = (e1.dot(w), e2.dot(w));
+        let alpha = (g22 * r1 - g12 * r2) / det2;
+        let beta = (g11 * r2 - g12 * r1) / det2;
+        let gamma = 1.0 - alpha - beta;
+        let ok = |x: f64| (-WEIGHT_SLACK..=1.0 + WEIGHT_SLACK).contains(&x);
+        if !(ok(alpha) && ok(beta) && ok(gamma)) {
+            continue;
+        }
+        if best.is_none_or(|(_, bd)| d.abs() < bd.abs()) {
+            let (alpha, beta) = (alpha.clamp(0.0, 1.0), beta.clamp(0.0, 1.0));
+            let gamma = (1.0 - alpha - beta).max(0.0);
+            let sum = alpha + beta + gamma;
+            best = Some(([alpha / sum, beta / sum, gamma / sum], d));
+        }
+    }
+    best
+}
+
+/// The fallback for a node no triangle's normal field reaches: the closest point P of
+/// the closest triangle and d = (Q − P)·n_P / |n_P|², so that `P + d n_P` is the
+/// projection of Q on the normal line at P.
+fn closest_point_fallback(
+    q: DVec3,
+    corners: [DVec3; 3],
+    normals: [DVec3; 3],
+) -> ([f64; 3], f64, f64) {
+    let [a, b, c] = corners;
+    let (ab, ac, ap) = (b - a, c - a, q - a);
+    // Closest point on a triangle (Ericson, Real-Time Collision Detection, 5.1.5).
+    let (d1, d2) = (ab.dot(ap), ac.dot(ap));
+    let w = if d1 <= 0.0 && d2 <= 0.0 {
+        [1.0, 0.0, 0.0]
+    } else {
+        let bp = q - b;
+        let (d3, d4) = (ab.dot(bp), ac.dot(bp));
+        let cp = q - c;
+        let (d5, d6) = (ab.dot(cp), ac.dot(cp));
+        let vc = d1 * d4 - d3 * d2;
+        let vb = d5 * d2 - d1 * d6;
+        let va = d3 * d6 - d5 * d4;
+        if d3 >= 0.0 && d4 <= d3 {
+            [0.0, 1.0, 0.0]
+        } else if d6 >= 0.0 && d5 <= d6 {
+            [0.0, 0.0, 1.0]
+        } else if vc <= 0.0 && d1 >= 0.0 && d3 <= 0.0 {
+            let v = d1 / (d1 - d3);
+            [1.0 - v, v, 0.0]
+        } else if vb <= 0.0 && d2 >= 0.0 && d6 <= 0.0 {
+            let v = d2 / (d2 - d6);
+            [1.0 - v, 0.0, v]
+        } else if va <= 0.0 && (d4 - d3) >= 0.0 && (d5 - d6) >= 0.0 {
+            let v = (d4 - d3) / ((d4 - d3) + (d5 - d6));
+            [0.0, 1.0 - v, v]
+        } else {
+            let denom = 1.0 / (va + vb + vc);
+            let (v, wgt) = (vb * denom, vc * denom);
+            [1.0 - v - wgt, v, wgt]
+        }
+    };
+    let p = a * w[0] + b * w[1] + c * w[2];
+    let n = normals[0] * w[0] + normals[1] * w[1] + normals[2] * w[2];
+    let n2 = n.length_squared().max(1e-300);
+    let d = (q - p).dot(n) / n2;
+    (w, d, (q - p).length())
+}
+
+/// Attaches every geometry node to a triangle of the control mesh (paper §2.3).
+///
+/// For node Q it finds a control triangle ABC and weights α, β, γ ∈ [0, 1] summing to
+/// 1 such that Q − P is parallel to `n_P = α n_A + β n_B + γ n_C` at
+/// `P = α A + β B + γ C`, solving the cubic in d exactly per candidate triangle. When
+/// several triangles qualify, the one with the smallest |d| wins. Candidates come from
+/// a k-d tree over the triangles' centroids, nearest first, and the search stops once
+/// no farther triangle can hold a smaller |d| (|Q − P| ≤ |d| because |n_P| ≤ 1), so
+/// attaching costs about L·log K.
+///
+/// A node that no triangle's normal field reaches gets the closest point of its
+/// nearest triangle and the projection on that point's normal (see `fallback`).
+///
+/// # Errors
+/// [`RigError`] for an invalid control mesh or a non-finite geometry node.
+pub fn attach(
+    geometry: &[Vec3],
+    control: &[Vec3],
+    faces: &[[u32; 3]],
+) -> Result<Attachment, RigError> {
+    let normals = control_normals(control, faces)?;
+    if let Some(node) = geometry.iter().position(|v| !v.is_finite()) {
+        return Err(RigError::NonFiniteNode { node });
+    }
+    let corners: Vec<[DVec3; 3]> = faces
+        .iter()
+        .map(|f| f.map(|i| control[i as usize].as_dvec3()))
+        .collect();
+    let corner_normals: Vec<[DVec3; 3]> = faces
+        .iter()
+        .map(|f| f.map(|i| normals[i as usize].as_dvec3()))
+        .collect();
+    let centroids: Vec<DVec3> = corners.iter().map(|c| (c[0] + c[1] + c[2]) / 3.0).collect();
+    // Per triangle, the largest distance from its centroid to a corner: a node at
+    // distance D from the centroid is at least D − r from the triangle.
+    let radii: Vec<f64> = corners
+        .iter()
+        .zip(&centroids)
+        .map(|(c, m)| c.iter().map(|p| (*p - *m).length()).fold(0.0, f64::max))
+        .collect();
+    let radius = radii.iter().copied().fold(0.0, f64::max);
+    let tree = KdTree::new(centroids);
+    let m = faces.len();
+    let solved: Vec<(Candidate, bool)> = geometry
+        .par_iter()
+        .map_init(Vec::new, |near, &node| {
+            let q = node.as_dvec3();
+            let mut best: Option<Candidate> = None;
+            let mut tried = 0;
+            let mut k = FIRST_CANDIDATES.min(m);
+            loop {
+                tree.nearest(q, k, near);
+                for &(d2, t) in &near[tried..] {
+                    let t_us = t as usize;
+                    // |d| ≥ |Q − P| ≥ (distance to the centroid) − r: skip triangles
+                    // that cannot beat the best so far.
+                    if best.is_some_and(|b| d2.sqrt() - radii[t_us] > b.d.abs()) {
+                        continue;
+                    }
+                    if let Some((weights, d)) =
+                        solve_triangle(q, corners[t_us], corner_normals[t_us])
+                    {
+                        if best.is_none_or(|b| d.abs() < b.d.abs()) {
+                            best = Some(Candidate {
+                                triangle: t,
+                                weights,
+                                d,
+                            });
+                        }
+                    }
+                }
+                tried = near.len();
+                let farthest = near.last().map_or(0.0, |e| e.0.sqrt());
+                let settled = best.is_some_and(|b| farthest - radius > b.d.abs());
+                if settled || k >= m {
+                    break;
+                }
+                k = (k * 4).min(m);
+            }
+            match best {
+                Some(c) => (c, false),
+                None => {
+                    // No exact solution: the closest point of the nearest triangles.
+                    tree.nearest(q, FIRST_CANDIDATES.min(m), near);
+                    let mut fb = (
+                        f64::INFINITY,
+                        Candidate {
+                            triangle: 0,
+                            weights: [1.0, 0.0, 0.0],
+                            d: 0.0,
+                        },
+                    );
+                    for &(_, t) in near.iter() {
+                        let t_us = t as usize;
+                        let (weights, d, dist) =
+                            closest_point_fallback(q, corners[t_us], corner_normals[t_us]);
+                        if dist < fb.0 {
+                            fb = (
+                                dist,
+                                Candidate {
+                                    triangle: t,
+                                    weights,
+                                    d,
+                                },
+                            );
+                        }
+                    }
+                    (fb.1, true)
+                }
+            }
+        })
+        .collect();
+    Ok(Attachment {
+        triangle: solved.iter().map(|(c, _)| c.triangle).collect(),
+        weights: solved
+            .iter()
+            .map(|(c, _)| c.weights.map(|w| w as f32))
+            .collect(),
+        distance: solved.iter().map(|(c, _)| c.d as f32).collect(),
+        fallback: solved.iter().map(|&(_, f)| f).collect(),
+        control_nodes: control.len(),
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn cubic_roots_are_found() {
+        // (d - 1)(d + 2)(d - 0.5) = d³ + 0.5 d² - 2.5 d + 1
+        let (r, n) = cubic_roots([1.0, -2.5, 0.5, 1.0]);
+        assert_eq!(n, 3);
+        let mut got: Vec<f64> = r[..n].to_vec();
+        got.sort_by(f64::total_cmp);
+        for (g, w) in got.iter().zip([-2.0, 0.5, 1.0]) {
+            assert!((g - w).abs() < 1e-12, "{got:?}");
+        }
+        // Linear and quadratic degenerate cases.
+        let (r, n) = cubic_roots([2.0, -4.0, 0.0, 0.0]);
+        assert_eq!((n, r[0]), (1, 0.5));
+        let (r, n) = cubic_roots([-4.0, 0.0, 1.0, 0.0]);
+        assert_eq!(n, 2);
+        assert!((r[0].abs() - 2.0).abs() < 1e-12 && (r[1].abs() - 2.0).abs() < 1e-12);
+        // One real root.
+        let (r, n) = cubic_roots([-1.0, 0.0, 0.0, 1.0]);
+        assert_eq!(n, 1);
+        assert!((r[0] - 1.0).abs() < 1e-12);
+    }
+
+    #[test]
+    fn a_node_above_a_flat_triangle_attaches_straight_down() {
+        let control = [Vec3::ZERO, Vec3::X, Vec3::Y];
+        let faces = [[0, 1, 2]];
+        let q = Vec3::new(0.25, 0.25, 0.3);
+        let att = attach(&[q], &control, &faces).unwrap();
+        assert_eq!(att.fallback_count(), 0);
+        let w = att.weights[0];
+        assert!(
+            (w[1] - 0.25).abs() < 1e-6 && (w[2] - 0.25).abs() < 1e-6,
+            "{w:?}"
+        );
+        assert!((att.distance[0] - 0.3).abs() < 1e-6);
+    }
+
+    #[test]
+    fn a_node_outside_every_prism_falls_back() {
+        let control = [Vec3::ZERO, Vec3::X, Vec3::Y];
+        let faces = [[0, 1, 2]];
+        let att = attach(&[Vec3::new(3.0, 3.0, 0.1)], &control, &faces).unwrap();
+        assert_eq!(att.fallback_count(), 1);
+        let w = att.weights[0];
+        assert!(
+            (w[1] - 0.5).abs() < 1e-6 && (w[2] - 0.5).abs() < 1e-6,
+            "{w:?}"
+        );
+    }
+
+    #[test]
+    fn bad_nodes_are_errors() {
+        let control = [Vec3::ZERO, Vec3::X, Vec3::Y];
+        let err = attach(&[Vec3::new(f32::NAN, 0.0, 0.0)], &control, &[[0, 1, 2]]).unwrap_err();
+        assert_eq!(err, RigError::NonFiniteNode { node: 0 });
+    }
+}
