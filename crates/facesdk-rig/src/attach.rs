@@ -122,16 +122,16 @@ fn cubic_roots(c: [f64; 4]) -> ([f64; 3], usize) {
             } else {
                 0.0
             };
-            let phi = arg.acos();
-            for (k, root) in roots.iter_mut().enumerate() {
-                *root =
-                    2.0 * r * ((phi - 2.0 * std::f64::consts::PI * k as f64) / 3.0).cos() + shift;
-            }
+            // cos(φ/3 − 2πk/3) for k = 0, 1, 2 from one sine and cosine of φ/3.
+            let (s3, c3) = (arg.acos() / 3.0).sin_cos();
+            let half_root3 = 0.5 * 3f64.sqrt();
+            roots = [c3, -0.5 * c3 + half_root3 * s3, -0.5 * c3 - half_root3 * s3]
+                .map(|c| 2.0 * r * c + shift);
             n = 3;
         }
     }
     for root in roots.iter_mut().take(n) {
-        for _ in 0..3 {
+        for _ in 0..2 {
             let x = *root;
             let f = ((c3 * x + c2) * x + c1) * x + c0;
             let df = (3.0 * c3 * x + 2.0 * c2) * x + c1;
@@ -296,8 +296,13 @@ pub fn attach(
                     let t_us = t as usize;
                     // |d| ≥ |Q − P| ≥ (distance to the centroid) − r: skip triangles
                     // that cannot beat the best so far.
-                    if best.is_some_and(|b| d2.sqrt() - radii[t_us] > b.d.abs()) {
-                        continue;
+                    if let Some(b) = best {
+                        if d2.sqrt() - radii[t_us] > b.d.abs()
+                            || closest_point_fallback(q, corners[t_us], corner_normals[t_us]).2
+                                > b.d.abs()
+                        {
+                            continue;
+                        }
                     }
                     if let Some((weights, d)) =
                         solve_triangle(q, corners[t_us], corner_normals[t_us])
