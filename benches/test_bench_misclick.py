@@ -12,10 +12,10 @@ import copy
 
 import numpy as np
 import pytest
+from tests.helpers import similarity_error
 
 import facesdk
 from facesdk.synthetic import synthetic_subject
-from tests.helpers import similarity_error
 
 pytestmark = pytest.mark.bench
 

@@ -20,7 +20,6 @@ from .errors import (
 from .landmarks import LANDMARKS, VIEWS
 from .marks import Subject, View, coverage_table, import_csv, import_labelme, load_marks, save_marks
 from .photos import PhotoInfo, load_photo, read_photo_info
-from .rig import Attachment, attach, deform
 from .reconstruct import (
     PaperOptions,
     Reconstruction,
@@ -28,6 +27,7 @@ from .reconstruct import (
     load_reconstruction,
     reconstruct,
 )
+from .rig import Attachment, attach, deform
 
 __all__ = [
     "LANDMARKS",
