@@ -8,6 +8,7 @@ from __future__ import annotations
 
 from . import errors
 from ._core import __version__
+from .adapt import GlobalFit, global_adaptation
 from .errors import (
     AdaptationError,
     ExportError,
@@ -36,6 +37,7 @@ __all__ = [
     "Attachment",
     "ExportError",
     "FaceSdkError",
+    "GlobalFit",
     "MarksError",
     "PackagingError",
     "PaperOptions",
@@ -51,6 +53,7 @@ __all__ = [
     "coverage_table",
     "deform",
     "errors",
+    "global_adaptation",
     "import_csv",
     "import_labelme",
     "load_marks",

@@ -11,6 +11,7 @@ __all__ = [
     "bundle_adjust",
     "control_normals",
     "deform",
+    "global_fit",
     "orthographic_step",
     "perspective_eval",
 ]
@@ -47,6 +48,9 @@ def deform(
     threads: int | None = None,
 ) -> NDArray[np.float32]:
     """The geometry nodes for moved control nodes (§2.4)."""
+
+def global_fit(generic: _F64, person: _F64) -> tuple[_F64, _F64, _F64, _F64, _F64]:
+    """§2.2 from 5 points each: (linear, source_anchor, target_anchor, scale, rotation)."""
 
 def orthographic_step(
     q: _F64,

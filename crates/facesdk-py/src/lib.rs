@@ -2,7 +2,7 @@
 //! The logic lives in the other crates; do not add any here.
 
 use facesdk_recon::{Affine, BundleOptions, BundleProblem, BundleState, Mark, ReconError};
-use facesdk_rig::{AttachmentRef, RigError};
+use facesdk_rig::{AttachmentRef, FivePoints, RigError};
 use glam::Vec3;
 use numpy::ndarray::{Array1, Array2, Array3};
 use numpy::{
@@ -363,6 +363,55 @@ fn deform<'py>(
     Ok(out)
 }
 
+type GlobalOut<'py> = (
+    Bound<'py, PyArray2<f64>>,
+    Bound<'py, PyArray1<f64>>,
+    Bound<'py, PyArray1<f64>>,
+    Bound<'py, PyArray1<f64>>,
+    Bound<'py, PyArray2<f64>>,
+);
+
+fn five(array: &PyReadonlyArray2<'_, f64>, name: &str) -> PyResult<FivePoints> {
+    let p = rows::<3, f64>(array, name).map_err(|e| RigInputError::new_err(e.to_string()))?;
+    if p.len() != 5 {
+        return Err(RigInputError::new_err(format!(
+            "{name}: expected 5 points (r1, r2, f1, f2, b), got {}",
+            p.len()
+        )));
+    }
+    let v = |i: usize| glam::DVec3::from_array(p[i]);
+    Ok(FivePoints {
+        right_ear_top: v(0),
+        left_ear_top: v(1),
+        right_eyebrow_inner: v(2),
+        left_eyebrow_inner: v(3),
+        lip_center: v(4),
+    })
+}
+
+fn mat3(m: glam::DMat3) -> Array2<f64> {
+    // glam is column-major; numpy rows are the matrix rows.
+    Array2::from_shape_fn((3, 3), |(i, j)| m.col(j)[i])
+}
+
+/// The global adaptation of §2.2 from the five feature points of each head.
+#[pyfunction]
+fn global_fit<'py>(
+    py: Python<'py>,
+    generic: PyReadonlyArray2<'py, f64>,
+    person: PyReadonlyArray2<'py, f64>,
+) -> PyResult<GlobalOut<'py>> {
+    let fit = facesdk_rig::global_fit(&five(&generic, "generic")?, &five(&person, "person")?)
+        .map_err(rig_err)?;
+    Ok((
+        mat3(fit.linear).into_pyarray(py),
+        Array1::from(fit.source_anchor.to_array().to_vec()).into_pyarray(py),
+        Array1::from(fit.target_anchor.to_array().to_vec()).into_pyarray(py),
+        Array1::from(fit.scale.to_array().to_vec()).into_pyarray(py),
+        mat3(fit.rotation).into_pyarray(py),
+    ))
+}
+
 /// The native core of facesdk.
 #[pymodule]
 fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
@@ -372,6 +421,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(control_normals, m)?)?;
     m.add_function(wrap_pyfunction!(attach, m)?)?;
     m.add_function(wrap_pyfunction!(deform, m)?)?;
+    m.add_function(wrap_pyfunction!(global_fit, m)?)?;
     m.add_function(wrap_pyfunction!(orthographic_step, m)?)?;
     m.add_function(wrap_pyfunction!(perspective_eval, m)?)?;
     m.add_function(wrap_pyfunction!(bundle_adjust, m)?)?;

@@ -56,6 +56,14 @@ pub enum RigError {
         /// The length it has.
         actual: usize,
     },
+    /// Feature points that span no frame (coincident, aligned, or without depth).
+    #[error("{which}: the feature points are degenerate: {why}")]
+    DegenerateLandmarks {
+        /// Which set of points.
+        which: &'static str,
+        /// What is wrong with them.
+        why: &'static str,
+    },
     /// The moved control mesh has a different number of nodes than the attachment's.
     #[error("the control mesh has {actual} nodes, the attachment was made for {expected}")]
     ControlSizeMismatch {

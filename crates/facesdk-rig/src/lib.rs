@@ -4,7 +4,8 @@
 //! 3-D face models for personalized user interaction"): the node normals of the control
 //! mesh (§2.3, step 1), the attachment of every geometry node to a control triangle
 //! ([`attach`], §2.3) and the deformation that moves the geometry with the control
-//! nodes ([`deform`], §2.4).
+//! nodes ([`deform`], §2.4), and the global adaptation of the generic head to a
+//! person's feature points ([`global_fit`], §2.2).
 //!
 //! # Conventions
 //! - Units are metres; the head frame is right-handed, +Y up, +Z out of the face, +X
@@ -18,10 +19,12 @@
 mod attach;
 mod deform;
 mod error;
+mod global;
 mod mesh;
 mod spatial;
 
 pub use attach::{attach, Attachment, AttachmentRef};
 pub use deform::{deform, deform_into, validate_attachment};
 pub use error::RigError;
+pub use global::{global_fit, FivePoints, GlobalFit};
 pub use mesh::{control_normals, validate_mesh, TriangleIndex};
