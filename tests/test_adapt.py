@@ -102,3 +102,60 @@ def _with_nan(p: np.ndarray) -> np.ndarray:
     q = p.copy()
     q[I["lip_center"], 1] = np.nan
     return q
+
+
+def _sphere_rig(
+    radius: float = 0.1,
+) -> tuple[facesdk.Attachment, np.ndarray, np.ndarray, np.ndarray]:
+    import trimesh
+
+    ctrl = trimesh.creation.icosphere(subdivisions=2)
+    geo = trimesh.creation.icosphere(subdivisions=4)
+    control = ctrl.vertices * radius
+    geometry = geo.vertices * radius * 1.01
+    return facesdk.attach(geometry, control, ctrl.faces), control, geometry, geo.faces
+
+
+def _face_normals(v: np.ndarray, f: np.ndarray) -> np.ndarray:
+    return np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]])
+
+
+def test_local_adaptation_puts_landmarks_on_targets_smoothly() -> None:
+    att, control, geometry, faces = _sphere_rig()
+    rng = np.random.default_rng(5)
+    nodes = rng.choice(len(geometry), 14, replace=False)
+    # Landmarks as points inside geometry triangles touching those nodes.
+    tri = np.array([np.flatnonzero((faces == k).any(axis=1))[0] for k in nodes])
+    lm_nodes = faces[tri]
+    lm_weights = rng.dirichlet([4, 4, 4], size=14)
+    start = np.einsum("lj,ljk->lk", lm_weights, geometry[lm_nodes])
+    targets = start + rng.normal(0, 0.004, start.shape)  # 4 mm moves on a 10 cm head
+    fit = facesdk.local_adaptation(att, control, lm_nodes, lm_weights, targets)
+    assert fit.rms_error < 1e-5
+    assert np.abs(fit.landmark_error).max() <= 1e-5
+    assert fit.iterations <= 8
+    # No geometry triangle flips.
+    before = _face_normals(geometry, faces)
+    after = _face_normals(fit.geometry_vertices.astype(np.float64), faces)
+    assert (np.einsum("ij,ij->i", before, after) > 0).all()
+    # Smooth: neighbouring nodes move alike, and nothing overshoots the landmarks' moves.
+    shift = fit.geometry_vertices - geometry
+    edges = np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]])
+    jump = np.linalg.norm(shift[edges[:, 0]] - shift[edges[:, 1]], axis=1)
+    largest = np.linalg.norm(targets - start, axis=1).max()
+    assert jump.max() < 0.5 * largest
+    assert np.linalg.norm(shift, axis=1).max() < 1.5 * largest
+
+
+def test_local_adaptation_rejects_bad_input() -> None:
+    att, control, _, _ = _sphere_rig()
+    nodes = np.zeros((2, 3), int)
+    w = np.full((2, 3), 1 / 3)
+    with pytest.raises(AdaptationError, match="shape"):
+        facesdk.local_adaptation(att, control, nodes, w, np.zeros((3, 3)))
+    with pytest.raises(AdaptationError, match="geometry node indices"):
+        facesdk.local_adaptation(att, control, nodes + 10**6, w, np.zeros((2, 3)))
+    with pytest.raises(AdaptationError, match="control_vertices"):
+        facesdk.local_adaptation(att, control[:-1], nodes, w, np.zeros((2, 3)))
+    with pytest.raises(AdaptationError, match="smoothness"):
+        facesdk.local_adaptation(att, control, nodes, w, np.zeros((2, 3)), smoothness=0)

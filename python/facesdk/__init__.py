@@ -8,7 +8,7 @@ from __future__ import annotations
 
 from . import errors
 from ._core import __version__
-from .adapt import GlobalFit, global_adaptation
+from .adapt import GlobalFit, LocalFit, global_adaptation, local_adaptation
 from .errors import (
     AdaptationError,
     ExportError,
@@ -38,6 +38,7 @@ __all__ = [
     "ExportError",
     "FaceSdkError",
     "GlobalFit",
+    "LocalFit",
     "MarksError",
     "PackagingError",
     "PaperOptions",
@@ -59,6 +60,7 @@ __all__ = [
     "load_marks",
     "load_photo",
     "load_reconstruction",
+    "local_adaptation",
     "read_photo_info",
     "reconstruct",
     "save_marks",

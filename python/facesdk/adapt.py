@@ -1,5 +1,9 @@
 """Adaptation of the generic head to a person (Erdem, §2.2 and §2.4).
 
+:func:`local_adaptation` is §2.4 used for personalization: the control nodes move so
+that the geometry mesh's landmarks land on the person's, and the geometry follows
+through the attachment.
+
 :func:`global_adaptation` is §2.2: from the ear tops r1, r2, the inner eyebrow ends f1,
 f2 and the lip centre b of both heads it rotates the generic head so that V aligns with
 v (and U's plane with u's), scales it along the person's axes by ‖u‖/‖U‖, ‖v‖/‖V‖ and
@@ -21,8 +25,9 @@ from numpy.typing import ArrayLike, NDArray
 from . import _core
 from .errors import AdaptationError
 from .landmarks import LANDMARK_INDEX, LANDMARKS
+from .rig import Attachment, deform
 
-__all__ = ["GlobalFit", "global_adaptation"]
+__all__ = ["GlobalFit", "LocalFit", "global_adaptation", "local_adaptation"]
 
 Array = NDArray[np.float64]
 _FIVE = ("right_ear_top", "left_ear_top", "right_eyebrow_inner", "left_eyebrow_inner", "lip_center")
@@ -100,3 +105,126 @@ def global_adaptation(
     return GlobalFit(
         linear=linear, rotation=rotation, scale=scale, source_anchor=src, target_anchor=dst
     )
+
+
+@dataclass(frozen=True)
+class LocalFit:
+    """The result of :func:`local_adaptation`.
+
+    Attributes
+    ----------
+    control_vertices : (K, 3) float64
+        The moved control nodes.
+    geometry_vertices : (L, 3) float32
+        The geometry mesh they produce (§2.4).
+    landmark_error : (n, 3) float64
+        Where each landmark ends up minus its target.
+    iterations : int
+    """
+
+    control_vertices: Array
+    geometry_vertices: NDArray[np.float32]
+    landmark_error: Array
+    iterations: int
+
+    @property
+    def rms_error(self) -> float:
+        """RMS distance of the landmarks from their targets."""
+        return float(np.sqrt(np.mean(np.sum(self.landmark_error**2, axis=1))))
+
+
+def _uniform_laplacian(faces: NDArray[np.integer], n: int) -> Array:
+    """Graph Laplacian I − D⁻¹A of the control mesh (dense; control meshes are small)."""
+    adj = np.zeros((n, n))
+    for a, b in ((0, 1), (1, 2), (2, 0)):
+        adj[faces[:, a], faces[:, b]] = 1.0
+        adj[faces[:, b], faces[:, a]] = 1.0
+    degree = adj.sum(axis=1)
+    degree[degree == 0] = 1.0
+    out: Array = np.eye(n) - adj / degree[:, None]
+    return out
+
+
+def local_adaptation(
+    attachment: Attachment,
+    control_vertices: ArrayLike,
+    landmark_nodes: ArrayLike,
+    landmark_weights: ArrayLike,
+    targets: ArrayLike,
+    *,
+    smoothness: float = 1e-3,
+    tolerance_m: float = 1e-5,
+    max_iterations: int = 8,
+) -> LocalFit:
+    """Move the control nodes so the mesh's landmarks land on their targets (§2.4).
+
+    Each landmark is a point of the geometry mesh, ``Σ_j landmark_weights[l, j] ·
+    Q[landmark_nodes[l, j]]`` (a vertex, or a triangle with barycentric weights). The
+    control displacement is the smoothest field that moves the landmarks onto their
+    targets: it minimises ``‖J Δ − r‖² + smoothness · ‖L Δ‖²`` where J maps control
+    displacements to landmark displacements through the attachment weights and L is the
+    control mesh's graph Laplacian (so ‖L Δ‖² penalises bending of the displacement
+    field). J ignores how the control normals turn, so the solve is repeated on the
+    actual deformation (Gauss–Newton) until every landmark is within ``tolerance_m``.
+
+    Parameters
+    ----------
+    attachment
+        From :func:`facesdk.attach` of the geometry mesh to this control mesh.
+    control_vertices : (K, 3)
+    landmark_nodes : (n, 3) int
+    landmark_weights : (n, 3) float
+    targets : (n, 3) float
+        Where the landmarks must go, in the mesh's frame.
+
+    Raises
+    ------
+    AdaptationError
+        Bad arrays, or targets the control mesh cannot reach.
+    """
+    control = np.asarray(control_vertices, dtype=np.float64)
+    nodes = np.asarray(landmark_nodes)
+    weights = np.asarray(landmark_weights, dtype=np.float64)
+    goal = np.asarray(targets, dtype=np.float64)
+    n = goal.shape[0] if goal.ndim == 2 else -1
+    if goal.shape != (n, 3) or nodes.shape != (n, 3) or weights.shape != (n, 3):
+        raise AdaptationError(
+            "landmark_nodes, landmark_weights and targets must all have shape (n, 3); got "
+            f"{nodes.shape}, {weights.shape}, {goal.shape}"
+        )
+    if nodes.dtype.kind not in "iu" or nodes.min() < 0 or nodes.max() >= len(attachment):
+        raise AdaptationError(
+            f"landmark_nodes: must be geometry node indices in [0, {len(attachment)})"
+        )
+    if not (np.isfinite(weights).all() and np.isfinite(goal).all()):
+        raise AdaptationError("landmark_weights and targets must be finite")
+    if control.shape != (attachment.control_nodes, 3):
+        raise AdaptationError(
+            f"control_vertices: expected shape ({attachment.control_nodes}, 3), got {control.shape}"
+        )
+    if smoothness <= 0:
+        raise AdaptationError(f"smoothness: must be positive, got {smoothness}")
+    faces = attachment.control_faces.astype(np.int64)
+    K = control.shape[0]
+    # J[l, c]: how far landmark l moves when control node c moves by one unit (the
+    # attachment points move with their corners; the normals' turning is left to the
+    # Gauss–Newton repetition).
+    J = np.zeros((n, K))
+    for j in range(3):
+        tri = faces[attachment.triangle[nodes[:, j]]]  # (n, 3) control corners
+        w = attachment.weights[nodes[:, j]].astype(np.float64) * weights[:, j : j + 1]
+        np.add.at(J, (np.repeat(np.arange(n), 3), tri.ravel()), w.ravel())
+    Lap = _uniform_laplacian(faces, K)
+    A = J.T @ J + smoothness * (Lap.T @ Lap) + 1e-10 * np.eye(K)
+    current = control.copy()
+    iterations = 0
+    for iterations in range(1, max_iterations + 1):  # noqa: B007
+        geometry = deform(attachment, current)
+        at = np.einsum("lj,ljk->lk", weights, geometry[nodes].astype(np.float64))
+        residual = goal - at
+        if np.abs(residual).max() <= tolerance_m:
+            break
+        current = current + np.linalg.solve(A, J.T @ residual)
+    geometry = deform(attachment, current)
+    at = np.einsum("lj,ljk->lk", weights, geometry[nodes].astype(np.float64))
+    return LocalFit(current, geometry, at - goal, iterations)
