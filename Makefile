@@ -45,9 +45,10 @@ lint: $(STAMP)
 test-slow: $(STAMP)
 	$(PY) -m pytest -q -m slow
 
-## Side-by-side benchmarks (ours vs a peer in one process), printing ratios.
+## Side-by-side benchmarks (ours vs a peer in one process), printing ratios; then criterion.
 bench: $(STAMP)
-	$(PY) -m pytest -q -m bench benches -s -p no:randomly
+	$(PY) -m pytest -q -m bench benches -s
+	cargo bench -p facesdk-rig
 
 clean:
 	rm -rf $(VENV) target out
