@@ -10,13 +10,13 @@ from facesdk import LANDMARKS, AdaptationError
 from facesdk.anthropometry import mean_head_points
 from facesdk.synthetic import synthetic_subject
 
-I = {n: i for i, n in enumerate(LANDMARKS)}
+IDX = {n: i for i, n in enumerate(LANDMARKS)}
 
 
 def _vectors(p: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    brow = 0.5 * (p[I["right_eyebrow_inner"]] + p[I["left_eyebrow_inner"]])
-    ears = 0.5 * (p[I["right_ear_top"]] + p[I["left_ear_top"]])
-    return p[I["left_ear_top"]] - p[I["right_ear_top"]], brow - p[I["lip_center"]], brow - ears
+    brow = 0.5 * (p[IDX["right_eyebrow_inner"]] + p[IDX["left_eyebrow_inner"]])
+    ears = 0.5 * (p[IDX["right_ear_top"]] + p[IDX["left_ear_top"]])
+    return p[IDX["left_ear_top"]] - p[IDX["right_ear_top"]], brow - p[IDX["lip_center"]], brow - ears
 
 
 def _rotation(rng: np.random.Generator) -> np.ndarray:
@@ -35,7 +35,7 @@ def test_recovers_a_known_stretch_of_the_mean_head() -> None:
     x = u - y * (u @ y)
     x /= np.linalg.norm(x)
     axes = np.stack([x, y, np.cross(x, y)])
-    anchor = 0.5 * (generic[I["right_eyebrow_inner"]] + generic[I["left_eyebrow_inner"]])
+    anchor = 0.5 * (generic[IDX["right_eyebrow_inner"]] + generic[IDX["left_eyebrow_inner"]])
     person = ((generic - anchor) @ axes.T * s) @ axes @ rot.T + anchor + shift
     fit = facesdk.global_adaptation(generic, person)
     np.testing.assert_allclose(fit.scale, s, atol=1e-12)
@@ -57,7 +57,7 @@ def test_properties_the_paper_names_on_real_heads() -> None:
         assert v @ pv / (np.linalg.norm(v) * np.linalg.norm(pv)) > 1 - 1e-12
         assert np.linalg.norm(v) == pytest.approx(np.linalg.norm(pv))
         assert np.linalg.norm(u) == pytest.approx(np.linalg.norm(pu))
-        brow = lambda p: 0.5 * (p[I["right_eyebrow_inner"]] + p[I["left_eyebrow_inner"]])  # noqa: E731
+        brow = lambda p: 0.5 * (p[IDX["right_eyebrow_inner"]] + p[IDX["left_eyebrow_inner"]])  # noqa: E731
         np.testing.assert_allclose(brow(mapped), brow(person), atol=1e-12)
         # Depth extent of w matches: its component normal to the u-v plane.
         n = np.cross(pu, pv)
@@ -83,12 +83,12 @@ def test_from_a_reconstruction_and_by_name() -> None:
 def test_degenerate_points_are_adaptation_errors() -> None:
     generic = mean_head_points()
     flat = generic.copy()
-    flat[I["lip_center"]] = 0.5 * (flat[I["right_eyebrow_inner"]] + flat[I["left_eyebrow_inner"]])
+    flat[IDX["lip_center"]] = 0.5 * (flat[IDX["right_eyebrow_inner"]] + flat[IDX["left_eyebrow_inner"]])
     with pytest.raises(AdaptationError, match="reconstruction: the feature points are degenerate"):
         facesdk.global_adaptation(generic, flat)
     with pytest.raises(AdaptationError, match=r"shape \(14, 3\)"):
         facesdk.global_adaptation(generic[:5], generic)
-    with pytest.raises(AdaptationError, match="missing .*lip_center"):
+    with pytest.raises(AdaptationError, match=r"missing .*lip_center"):
         facesdk.global_adaptation({"right_ear_top": [0, 0, 0]}, generic)
     nan = generic.copy()
     nan[0, 0] = np.nan
@@ -100,7 +100,7 @@ def test_degenerate_points_are_adaptation_errors() -> None:
 
 def _with_nan(p: np.ndarray) -> np.ndarray:
     q = p.copy()
-    q[I["lip_center"], 1] = np.nan
+    q[IDX["lip_center"], 1] = np.nan
     return q
 
 
