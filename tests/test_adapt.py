@@ -16,7 +16,11 @@ IDX = {n: i for i, n in enumerate(LANDMARKS)}
 def _vectors(p: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     brow = 0.5 * (p[IDX["right_eyebrow_inner"]] + p[IDX["left_eyebrow_inner"]])
     ears = 0.5 * (p[IDX["right_ear_top"]] + p[IDX["left_ear_top"]])
-    return p[IDX["left_ear_top"]] - p[IDX["right_ear_top"]], brow - p[IDX["lip_center"]], brow - ears
+    return (
+        p[IDX["left_ear_top"]] - p[IDX["right_ear_top"]],
+        brow - p[IDX["lip_center"]],
+        brow - ears,
+    )
 
 
 def _rotation(rng: np.random.Generator) -> np.ndarray:
@@ -83,7 +87,9 @@ def test_from_a_reconstruction_and_by_name() -> None:
 def test_degenerate_points_are_adaptation_errors() -> None:
     generic = mean_head_points()
     flat = generic.copy()
-    flat[IDX["lip_center"]] = 0.5 * (flat[IDX["right_eyebrow_inner"]] + flat[IDX["left_eyebrow_inner"]])
+    flat[IDX["lip_center"]] = 0.5 * (
+        flat[IDX["right_eyebrow_inner"]] + flat[IDX["left_eyebrow_inner"]]
+    )
     with pytest.raises(AdaptationError, match="reconstruction: the feature points are degenerate"):
         facesdk.global_adaptation(generic, flat)
     with pytest.raises(AdaptationError, match=r"shape \(14, 3\)"):
