@@ -8,9 +8,16 @@ STAMP := $(VENV)/.facesdk-built
 RUST_SOURCES := Cargo.toml $(wildcard Cargo.lock) $(shell find crates -name '*.rs' -o -name Cargo.toml)
 OUT ?= out/demo
 
+NODE_STAMP := node_modules/.facesdk-installed
+
 .PHONY: install demo test test-slow lint rust-test bench clean
 
-install: $(STAMP)
+install: $(STAMP) $(NODE_STAMP)
+
+# The Khronos glTF-Validator, used by the tests (versions pinned in package-lock.json).
+$(NODE_STAMP): package.json package-lock.json
+	npm ci --no-audit --no-fund --loglevel=error
+	touch $(NODE_STAMP)
 
 $(PY):
 	$(PYTHON) -m venv $(VENV)
@@ -27,7 +34,7 @@ demo: $(STAMP)
 	$(VENV)/bin/facesdk demo -o $(OUT)
 
 ## Every check CI runs: Rust tests, clippy, rustfmt, ruff, mypy, stubtest and pytest.
-test: $(STAMP) rust-test lint
+test: $(STAMP) $(NODE_STAMP) rust-test lint
 	$(PY) -m pytest -q
 
 rust-test:
@@ -42,7 +49,7 @@ lint: $(STAMP)
 	$(VENV)/bin/python -m mypy.stubtest facesdk._core
 
 ## Accuracy sweeps over many synthetic subjects.
-test-slow: $(STAMP)
+test-slow: $(STAMP) $(NODE_STAMP)
 	$(PY) -m pytest -q -m slow
 
 ## Side-by-side benchmarks (ours vs a peer in one process), printing ratios; then criterion.
@@ -51,4 +58,4 @@ bench: $(STAMP)
 	cargo bench -p facesdk-rig
 
 clean:
-	rm -rf $(VENV) target out
+	rm -rf $(VENV) target out node_modules

@@ -18,6 +18,7 @@ from .errors import (
     PhotoError,
     ReconstructionError,
 )
+from .export import GltfMesh, MorphAnimation, glb_bytes, write_glb
 from .landmarks import LANDMARKS, VIEWS
 from .marks import Subject, View, coverage_table, import_csv, import_labelme, load_marks, save_marks
 from .photos import PhotoInfo, load_photo, read_photo_info
@@ -38,8 +39,10 @@ __all__ = [
     "ExportError",
     "FaceSdkError",
     "GlobalFit",
+    "GltfMesh",
     "LocalFit",
     "MarksError",
+    "MorphAnimation",
     "PackagingError",
     "PaperOptions",
     "PhotoError",
@@ -54,6 +57,7 @@ __all__ = [
     "coverage_table",
     "deform",
     "errors",
+    "glb_bytes",
     "global_adaptation",
     "import_csv",
     "import_labelme",
@@ -64,4 +68,5 @@ __all__ = [
     "read_photo_info",
     "reconstruct",
     "save_marks",
+    "write_glb",
 ]

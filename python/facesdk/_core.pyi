@@ -1,9 +1,12 @@
 """Native core of facesdk (Rust, via PyO3). Use the public API in ``facesdk`` instead."""
 
+from typing import Any
+
 import numpy as np
 from numpy.typing import NDArray
 
 __all__ = [
+    "ExportInputError",
     "ReconInputError",
     "RigInputError",
     "__version__",
@@ -14,6 +17,7 @@ __all__ = [
     "global_fit",
     "orthographic_step",
     "perspective_eval",
+    "write_glb",
 ]
 
 __version__: str
@@ -23,6 +27,9 @@ _U32 = NDArray[np.uint32]
 
 class RigInputError(Exception):
     """Raised by the native rig for an invalid mesh."""
+
+class ExportInputError(Exception):
+    """Raised by the native GLB writer."""
 
 class ReconInputError(Exception):
     """Raised by the native reconstruction kernels for invalid arrays."""
@@ -92,3 +99,8 @@ def bundle_adjust(
     tolerance: float,
 ) -> tuple[_F64, _F64, _F64, _F64, int, float, bool]:
     """Robust bundle adjustment; returns (R, t, X, focal, iterations, cost, converged)."""
+
+def write_glb(
+    meshes: list[dict[str, Any]], *, texture: bytes | None = None, generator: str = "facesdk"
+) -> bytes:
+    """GLB bytes of meshes given as dicts of arrays (see facesdk.export)."""

@@ -12,12 +12,19 @@ use numpy::{
 use pyo3::create_exception;
 use pyo3::exceptions::PyException;
 use pyo3::prelude::*;
+use pyo3::types::{PyBytes, PyDict};
 
 create_exception!(
     _core,
     RigInputError,
     PyException,
     "Raised by the native rig for an invalid mesh; facesdk re-raises it as AdaptationError."
+);
+create_exception!(
+    _core,
+    ExportInputError,
+    PyException,
+    "Raised by the native GLB writer; facesdk re-raises it as ExportError."
 );
 create_exception!(
     _core,
@@ -412,12 +419,194 @@ fn global_fit<'py>(
     ))
 }
 
+fn export_err(e: impl std::fmt::Display) -> PyErr {
+    ExportInputError::new_err(e.to_string())
+}
+
+fn item<'py>(d: &Bound<'py, PyDict>, key: &str) -> PyResult<Option<Bound<'py, PyAny>>> {
+    d.get_item(key)
+}
+
+fn array2<'py, T: numpy::Element, const K: usize>(
+    v: &Bound<'py, PyAny>,
+    what: &str,
+) -> PyResult<PyReadonlyArray2<'py, T>> {
+    let a: PyReadonlyArray2<'py, T> = v.extract().map_err(|_| {
+        export_err(format!(
+            "{what}: expected a C-contiguous 2-D array of the right dtype"
+        ))
+    })?;
+    if a.shape()[1] != K || a.as_slice().is_err() {
+        return Err(export_err(format!(
+            "{what}: expected a C-contiguous (n, {K}) array"
+        )));
+    }
+    Ok(a)
+}
+
+struct HeldTarget<'py> {
+    name: String,
+    positions: PyReadonlyArray2<'py, f32>,
+}
+
+struct HeldAnimation<'py> {
+    name: String,
+    times: PyReadonlyArray1<'py, f32>,
+    weights: PyReadonlyArray2<'py, f32>,
+}
+
+struct HeldMesh<'py> {
+    name: String,
+    positions: PyReadonlyArray2<'py, f32>,
+    normals: Option<PyReadonlyArray2<'py, f32>>,
+    uvs: Option<PyReadonlyArray2<'py, f32>>,
+    triangles: PyReadonlyArray2<'py, u32>,
+    color: [f32; 4],
+    textured: bool,
+    targets: Vec<HeldTarget<'py>>,
+    animations: Vec<HeldAnimation<'py>>,
+    extras: Option<String>,
+}
+
+fn hold<'py>(d: &Bound<'py, PyDict>) -> PyResult<HeldMesh<'py>> {
+    let name: String = item(d, "name")?
+        .ok_or_else(|| export_err("mesh without a name"))?
+        .extract()?;
+    let need = |key: &str| -> PyResult<Bound<'py, PyAny>> {
+        item(d, key)?.ok_or_else(|| export_err(format!("mesh {name:?}: missing {key}")))
+    };
+    let positions = array2::<f32, 3>(&need("positions")?, &format!("mesh {name:?}: positions"))?;
+    let triangles = array2::<u32, 3>(&need("triangles")?, &format!("mesh {name:?}: triangles"))?;
+    let opt = |key: &str| -> PyResult<Option<Bound<'py, PyAny>>> {
+        Ok(item(d, key)?.filter(|v| !v.is_none()))
+    };
+    let normals = opt("normals")?
+        .map(|v| array2::<f32, 3>(&v, &format!("mesh {name:?}: normals")))
+        .transpose()?;
+    let uvs = opt("uvs")?
+        .map(|v| array2::<f32, 2>(&v, &format!("mesh {name:?}: uvs")))
+        .transpose()?;
+    let color: [f32; 4] = opt("color")?
+        .map(|v| v.extract())
+        .transpose()?
+        .unwrap_or([0.8, 0.8, 0.8, 1.0]);
+    let textured: bool = opt("textured")?
+        .map(|v| v.extract())
+        .transpose()?
+        .unwrap_or(false);
+    let extras: Option<String> = opt("extras")?.map(|v| v.extract()).transpose()?;
+    let mut targets = Vec::new();
+    if let Some(list) = opt("targets")? {
+        for entry in list.try_iter()? {
+            let (tname, pos): (String, Bound<'py, PyAny>) = entry?.extract()?;
+            let positions = array2::<f32, 3>(&pos, &format!("mesh {name:?}: target {tname:?}"))?;
+            targets.push(HeldTarget {
+                name: tname,
+                positions,
+            });
+        }
+    }
+    let mut animations = Vec::new();
+    if let Some(list) = opt("animations")? {
+        for entry in list.try_iter()? {
+            let (aname, times, weights): (String, PyReadonlyArray1<'py, f32>, Bound<'py, PyAny>) =
+                entry?.extract()?;
+            let weights: PyReadonlyArray2<'py, f32> = weights.extract().map_err(|_| {
+                export_err(format!(
+                    "animation {aname:?}: weights must be a 2-D float32 array"
+                ))
+            })?;
+            if times.as_slice().is_err() || weights.as_slice().is_err() {
+                return Err(export_err(format!(
+                    "animation {aname:?}: arrays must be C-contiguous"
+                )));
+            }
+            animations.push(HeldAnimation {
+                name: aname,
+                times,
+                weights,
+            });
+        }
+    }
+    Ok(HeldMesh {
+        name,
+        positions,
+        normals,
+        uvs,
+        triangles,
+        color,
+        textured,
+        targets,
+        animations,
+        extras,
+    })
+}
+
+#[allow(clippy::unwrap_used)] // every slice was checked to be contiguous in `hold`
+fn as_mesh<'a>(h: &'a HeldMesh<'_>) -> facesdk_gltf::Mesh<'a> {
+    let slice3 = |a: &'a PyReadonlyArray2<'_, f32>| -> &'a [[f32; 3]] {
+        bytemuck::cast_slice(a.as_slice().unwrap())
+    };
+    facesdk_gltf::Mesh {
+        name: &h.name,
+        positions: slice3(&h.positions),
+        normals: h.normals.as_ref().map(slice3),
+        uvs: h
+            .uvs
+            .as_ref()
+            .map(|a| bytemuck::cast_slice(a.as_slice().unwrap())),
+        triangles: bytemuck::cast_slice(h.triangles.as_slice().unwrap()),
+        color: h.color,
+        textured: h.textured,
+        targets: h
+            .targets
+            .iter()
+            .map(|t| facesdk_gltf::MorphTarget {
+                name: &t.name,
+                positions: slice3(&t.positions),
+                normals: None,
+            })
+            .collect(),
+        animations: h
+            .animations
+            .iter()
+            .map(|a| facesdk_gltf::Animation {
+                name: &a.name,
+                times: a.times.as_slice().unwrap(),
+                weights: a.weights.as_slice().unwrap(),
+            })
+            .collect(),
+        extras: h.extras.clone(),
+    }
+}
+
+/// Write meshes (dicts of arrays) and an optional PNG/JPEG texture as GLB bytes.
+#[pyfunction]
+#[pyo3(signature = (meshes, *, texture=None, generator="facesdk"))]
+fn write_glb<'py>(
+    py: Python<'py>,
+    meshes: Vec<Bound<'py, PyDict>>,
+    texture: Option<Vec<u8>>,
+    generator: &str,
+) -> PyResult<Bound<'py, PyBytes>> {
+    let held: Vec<HeldMesh<'py>> = meshes.iter().map(hold).collect::<PyResult<_>>()?;
+    let scene = facesdk_gltf::Scene {
+        meshes: held.iter().map(as_mesh).collect(),
+        texture: texture.as_deref(),
+        generator,
+    };
+    let bytes = facesdk_gltf::write_glb(&scene).map_err(export_err)?;
+    Ok(PyBytes::new(py, &bytes))
+}
+
 /// The native core of facesdk.
 #[pymodule]
 fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     m.add("RigInputError", m.py().get_type::<RigInputError>())?;
     m.add("ReconInputError", m.py().get_type::<ReconInputError>())?;
+    m.add("ExportInputError", m.py().get_type::<ExportInputError>())?;
+    m.add_function(wrap_pyfunction!(write_glb, m)?)?;
     m.add_function(wrap_pyfunction!(control_normals, m)?)?;
     m.add_function(wrap_pyfunction!(attach, m)?)?;
     m.add_function(wrap_pyfunction!(deform, m)?)?;
