@@ -111,7 +111,9 @@ def glb_bytes(meshes: Sequence[GltfMesh], *, texture: bytes | None = None) -> by
         raise ExportError("nothing to export: no meshes")
     try:
         data: bytes = _core.write_glb(
-            [_mesh_dict(m) for m in meshes], texture=texture, generator=f"facesdk {_core.__version__}"
+            [_mesh_dict(m) for m in meshes],
+            texture=texture,
+            generator=f"facesdk {_core.__version__}",
         )
     except _core.ExportInputError as exc:
         raise ExportError(str(exc)) from None
