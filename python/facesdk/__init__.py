@@ -29,6 +29,7 @@ from .reconstruct import (
     load_reconstruction,
     reconstruct,
 )
+from .render import Rendering, render_mesh
 from .rig import Attachment, attach, deform
 
 __all__ = [
@@ -49,6 +50,7 @@ __all__ = [
     "PhotoInfo",
     "Reconstruction",
     "ReconstructionError",
+    "Rendering",
     "Subject",
     "View",
     "ViewPose",
@@ -67,6 +69,7 @@ __all__ = [
     "local_adaptation",
     "read_photo_info",
     "reconstruct",
+    "render_mesh",
     "save_marks",
     "write_glb",
 ]

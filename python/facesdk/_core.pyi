@@ -17,6 +17,7 @@ __all__ = [
     "global_fit",
     "orthographic_step",
     "perspective_eval",
+    "render_mesh",
     "write_glb",
 ]
 
@@ -104,3 +105,25 @@ def write_glb(
     meshes: list[dict[str, Any]], *, texture: bytes | None = None, generator: str = "facesdk"
 ) -> bytes:
     """GLB bytes of meshes given as dicts of arrays (see facesdk.export)."""
+
+def render_mesh(
+    positions: NDArray[np.float32],
+    triangles: NDArray[np.uint32],
+    rotation: NDArray[np.float32],
+    translation: list[float],
+    focal_px: float,
+    width: int,
+    height: int,
+    *,
+    normals: NDArray[np.float32] | None = None,
+    uvs: NDArray[np.float32] | None = None,
+    texture: NDArray[np.uint8] | None = None,
+    color: list[float] = ...,
+    specular: float = 0.05,
+    shininess: float = 24.0,
+    supersample: int = 2,
+    ambient: float = 0.2,
+    lights: list[tuple[list[float], float]] | None = None,
+    cull_back_faces: bool = True,
+) -> tuple[NDArray[np.uint8], NDArray[np.int32], NDArray[np.float32], NDArray[np.float32]]:
+    """RGBA, triangle ids, barycentrics and depth of a render."""

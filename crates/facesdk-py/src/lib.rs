@@ -599,6 +599,131 @@ fn write_glb<'py>(
     Ok(PyBytes::new(py, &bytes))
 }
 
+type RenderOut<'py> = (
+    Bound<'py, PyArray3<u8>>,
+    Bound<'py, PyArray2<i32>>,
+    Bound<'py, PyArray3<f32>>,
+    Bound<'py, PyArray2<f32>>,
+);
+
+/// Render a mesh with a camera: RGBA, and triangle, barycentrics and depth per pixel.
+#[pyfunction]
+#[pyo3(signature = (
+    positions, triangles, rotation, translation, focal_px, width, height, *,
+    normals=None, uvs=None, texture=None, color=[0.8, 0.8, 0.8], specular=0.05,
+    shininess=24.0, supersample=2, ambient=0.2, lights=None, cull_back_faces=true
+))]
+#[allow(clippy::too_many_arguments)]
+fn render_mesh<'py>(
+    py: Python<'py>,
+    positions: PyReadonlyArray2<'py, f32>,
+    triangles: PyReadonlyArray2<'py, u32>,
+    rotation: PyReadonlyArray2<'py, f32>,
+    translation: [f32; 3],
+    focal_px: f32,
+    width: u32,
+    height: u32,
+    normals: Option<PyReadonlyArray2<'py, f32>>,
+    uvs: Option<PyReadonlyArray2<'py, f32>>,
+    texture: Option<PyReadonlyArray3<'py, u8>>,
+    color: [f32; 3],
+    specular: f32,
+    shininess: f32,
+    supersample: u32,
+    ambient: f32,
+    lights: Option<Vec<([f32; 3], f32)>>,
+    cull_back_faces: bool,
+) -> PyResult<RenderOut<'py>> {
+    let bad = |e: String| ExportInputError::new_err(e);
+    let pos: &[[f32; 3]] = bytemuck::cast_slice(contiguous(&positions, "positions", 3)?);
+    let tri: &[[u32; 3]] = bytemuck::cast_slice(contiguous(&triangles, "triangles", 3)?);
+    let nrm: Option<&[[f32; 3]]> = match &normals {
+        Some(a) => Some(bytemuck::cast_slice(contiguous(a, "normals", 3)?)),
+        None => None,
+    };
+    let uv: Option<&[[f32; 2]]> = match &uvs {
+        Some(a) => Some(bytemuck::cast_slice(contiguous(a, "uvs", 2)?)),
+        None => None,
+    };
+    let r = rotation.as_array();
+    if r.shape() != [3, 3] {
+        return Err(bad("rotation: expected shape (3, 3)".into()));
+    }
+    let rot = glam::Mat3::from_cols_array_2d(&[
+        [r[[0, 0]], r[[1, 0]], r[[2, 0]]],
+        [r[[0, 1]], r[[1, 1]], r[[2, 1]]],
+        [r[[0, 2]], r[[1, 2]], r[[2, 2]]],
+    ]);
+    let tex = match &texture {
+        Some(t) => {
+            let shape = t.shape();
+            let pixels = t
+                .as_slice()
+                .map_err(|_| bad("texture: must be C-contiguous".into()))?;
+            Some(facesdk_render::Texture {
+                pixels,
+                width: shape[1] as u32,
+                height: shape[0] as u32,
+                channels: shape[2] as u32,
+            })
+        }
+        None => None,
+    };
+    let mesh = facesdk_render::RenderMesh {
+        positions: pos,
+        normals: nrm,
+        uvs: uv,
+        triangles: tri,
+        material: facesdk_render::Material {
+            color: glam::Vec3::from_array(color),
+            texture: tex,
+            specular,
+            shininess,
+        },
+    };
+    let camera = facesdk_render::Camera {
+        rotation: rot,
+        translation: glam::Vec3::from_array(translation),
+        focal_px,
+        width,
+        height,
+    };
+    let mut options = facesdk_render::RenderOptions {
+        supersample,
+        ambient,
+        cull_back_faces,
+        ..Default::default()
+    };
+    if let Some(ls) = lights {
+        options.lights = ls
+            .into_iter()
+            .map(|(d, intensity)| facesdk_render::Light {
+                direction: glam::Vec3::from_array(d),
+                intensity,
+            })
+            .collect();
+    }
+    let out = py
+        .detach(|| facesdk_render::render(&mesh, &camera, &options))
+        .map_err(|e| bad(e.to_string()))?;
+    let (w, h) = (width as usize, height as usize);
+    let bary: Vec<f32> = out.barycentric.iter().flatten().copied().collect();
+    Ok((
+        Array3::from_shape_vec((h, w, 4), out.rgba)
+            .map_err(|e| bad(e.to_string()))?
+            .into_pyarray(py),
+        Array2::from_shape_vec((h, w), out.triangle)
+            .map_err(|e| bad(e.to_string()))?
+            .into_pyarray(py),
+        Array3::from_shape_vec((h, w, 2), bary)
+            .map_err(|e| bad(e.to_string()))?
+            .into_pyarray(py),
+        Array2::from_shape_vec((h, w), out.depth)
+            .map_err(|e| bad(e.to_string()))?
+            .into_pyarray(py),
+    ))
+}
+
 /// The native core of facesdk.
 #[pymodule]
 fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
@@ -607,6 +732,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("ReconInputError", m.py().get_type::<ReconInputError>())?;
     m.add("ExportInputError", m.py().get_type::<ExportInputError>())?;
     m.add_function(wrap_pyfunction!(write_glb, m)?)?;
+    m.add_function(wrap_pyfunction!(render_mesh, m)?)?;
     m.add_function(wrap_pyfunction!(control_normals, m)?)?;
     m.add_function(wrap_pyfunction!(attach, m)?)?;
     m.add_function(wrap_pyfunction!(deform, m)?)?;

@@ -447,18 +447,37 @@ pub fn render(
     let mut rgba = vec![0u8; w * h * 4];
     rgba.par_chunks_mut(w * 4).enumerate().for_each(|(y, row)| {
         for x in 0..w {
-            let mut sum = Vec3::ZERO;
+            // Samples of one triangle are shaded once, at their mean barycentrics: the
+            // edges stay antialiased, and inner pixels cost one shading, not ss².
+            let mut groups: [(i32, u32, f32, f32); 64] = [(-1, 0, 0.0, 0.0); 64];
+            let mut n_groups = 0usize;
             let mut covered = 0usize;
             for sy in 0..ss {
                 for sx in 0..ss {
                     let k = (y * ss + sy) * fine.width + x * ss + sx;
                     let t = fine.triangle[k];
-                    if t >= 0 {
-                        let [pb, pc] = fine.bary[k];
-                        sum += shade(&hi, t as usize, pb, pc);
-                        covered += 1;
+                    if t < 0 {
+                        continue;
+                    }
+                    covered += 1;
+                    let [pb, pc] = fine.bary[k];
+                    match groups[..n_groups].iter_mut().find(|g| g.0 == t) {
+                        Some(g) => {
+                            g.1 += 1;
+                            g.2 += pb;
+                            g.3 += pc;
+                        }
+                        None => {
+                            groups[n_groups] = (t, 1, pb, pc);
+                            n_groups += 1;
+                        }
                     }
                 }
+            }
+            let mut sum = Vec3::ZERO;
+            for &(t, count, pb, pc) in &groups[..n_groups] {
+                let c = count as f32;
+                sum += shade(&hi, t as usize, pb / c, pc / c) * c;
             }
             if covered > 0 {
                 let c = sum / covered as f32;

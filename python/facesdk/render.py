@@ -1,0 +1,147 @@
+"""Software rendering of meshes (the native crate ``facesdk-render``).
+
+Renders use the cameras of the reconstruction (``X_cam = R X + t``, x right, y down,
+``u = f x / z + width / 2``), so a mesh can be drawn exactly as a photo saw it. Besides
+the antialiased RGBA image (transparent background), every render returns a visibility
+buffer: the triangle, its barycentric weights and the depth at each pixel centre, for
+the texture step and other visibility queries.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Protocol
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from . import _core
+from .errors import ExportError
+
+__all__ = ["CameraLike", "Rendering", "render_mesh"]
+
+
+class CameraLike(Protocol):
+    """Anything with a reconstruction camera's fields, such as a :class:`ViewPose`."""
+
+    @property
+    def rotation(self) -> NDArray[np.float64]: ...
+    @property
+    def translation(self) -> NDArray[np.float64]: ...
+    @property
+    def focal_px(self) -> float: ...
+    @property
+    def width(self) -> int: ...
+    @property
+    def height(self) -> int: ...
+
+
+@dataclass(frozen=True)
+class Rendering:
+    """A render and its visibility buffer.
+
+    Attributes
+    ----------
+    rgba : (h, w, 4) uint8
+        sRGB colour; alpha is the covered fraction of the pixel.
+    triangle : (h, w) int32
+        Triangle seen at the pixel centre, −1 for background.
+    barycentric : (h, w, 2) float32
+        Weights of the triangle's second and third corners at the pixel centre.
+    depth : (h, w) float32
+        Camera-frame z at the pixel centre, +inf for background.
+    """
+
+    rgba: NDArray[np.uint8]
+    triangle: NDArray[np.int32]
+    barycentric: NDArray[np.float32]
+    depth: NDArray[np.float32]
+
+
+def _array(a: ArrayLike, cols: int, what: str) -> NDArray[np.float32]:
+    arr = np.asarray(a)
+    if arr.ndim != 2 or arr.shape[1] != cols or arr.dtype.kind not in "fiu":
+        raise ExportError(f"{what}: expected a real array of shape (n, {cols}), got {arr.shape}")
+    return np.ascontiguousarray(arr, dtype=np.float32)
+
+
+def render_mesh(
+    positions: ArrayLike,
+    triangles: ArrayLike,
+    camera: CameraLike,
+    *,
+    size: tuple[int, int] | None = None,
+    normals: ArrayLike | None = None,
+    uvs: ArrayLike | None = None,
+    texture: ArrayLike | None = None,
+    color: Sequence[float] = (0.8, 0.8, 0.8),
+    specular: float = 0.05,
+    supersample: int = 2,
+    ambient: float = 0.2,
+    lights: Sequence[tuple[Sequence[float], float]] | None = None,
+    cull_back_faces: bool = True,
+) -> Rendering:
+    """Render a triangle mesh as ``camera`` sees it.
+
+    Parameters
+    ----------
+    positions : (n, 3) float
+    triangles : (m, 3) int, counter-clockwise seen from outside
+    camera
+        A :class:`~facesdk.ViewPose` or anything with ``rotation``, ``translation``,
+        ``focal_px``, ``width`` and ``height``.
+    size
+        (width, height) of the output; the focal length scales with it. Default: the
+        camera's own size.
+    normals : (n, 3) float, optional (smooth shading; flat without)
+    uvs : (n, 2) float, glTF convention (v down), needed with ``texture``
+    texture : (h, w, 3 or 4) uint8, RGB(A), sRGB
+    supersample
+        Samples per pixel along each axis: 2 is 4× antialiasing.
+    lights
+        (direction in the camera frame, intensity) pairs; a key and a fill light by
+        default.
+    """
+    pos = _array(positions, 3, "positions")
+    tri = np.asarray(triangles)
+    if (
+        tri.ndim != 2
+        or tri.shape[1] != 3
+        or tri.dtype.kind not in "iu"
+        or (tri.size and tri.min() < 0)
+    ):
+        raise ExportError("triangles: expected non-negative integer indices of shape (m, 3)")
+    width, height = (camera.width, camera.height) if size is None else size
+    scale = width / camera.width
+    if size is not None and abs(height / camera.height - scale) > 1e-6:
+        raise ExportError(f"size {width}x{height} does not keep the camera's aspect ratio")
+    tex = None
+    if texture is not None:
+        tex = np.ascontiguousarray(np.asarray(texture), dtype=np.uint8)
+        if tex.ndim != 3 or tex.shape[2] not in (3, 4):
+            raise ExportError(f"texture: expected (h, w, 3 or 4) uint8, got {tex.shape}")
+    try:
+        rgba, triangle, bary, depth = _core.render_mesh(
+            pos,
+            np.ascontiguousarray(tri, dtype=np.uint32),
+            np.ascontiguousarray(camera.rotation, dtype=np.float32),
+            [float(c) for c in np.asarray(camera.translation, dtype=np.float64)],
+            float(camera.focal_px) * scale,
+            int(width),
+            int(height),
+            normals=None if normals is None else _array(normals, 3, "normals"),
+            uvs=None if uvs is None else _array(uvs, 2, "uvs"),
+            texture=tex,
+            color=[float(c) for c in color][:3],
+            specular=float(specular),
+            supersample=int(supersample),
+            ambient=float(ambient),
+            lights=None
+            if lights is None
+            else [([float(x) for x in d], float(i)) for d, i in lights],
+            cull_back_faces=cull_back_faces,
+        )
+    except (_core.ExportInputError, _core.RigInputError) as exc:
+        raise ExportError(f"render: {exc}") from None
+    return Rendering(rgba, triangle, bary, depth)
