@@ -1,0 +1,68 @@
+"""Rendering side by side with an OpenCV painter's-algorithm renderer, in one process.
+
+Run with ``make bench``. A 20 480-triangle sphere at 512×512: facesdk with 4×
+supersampling (z-buffer, smooth shading, visibility buffers) against the usual Python
+shortcut, triangles sorted back to front and filled flat with ``cv2.fillConvexPoly``
+(no antialiasing, no z-buffer). Printed: medians and the ratio.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+import pytest
+import trimesh
+
+import facesdk
+
+pytestmark = pytest.mark.bench
+
+
+@dataclass
+class Cam:
+    rotation: np.ndarray
+    translation: np.ndarray
+    focal_px: float
+    width: int
+    height: int
+
+
+def painter(v: np.ndarray, f: np.ndarray, cam: Cam) -> np.ndarray:
+    c = v @ cam.rotation.T + cam.translation
+    uv = cam.focal_px * c[:, :2] / c[:, 2:] + [cam.width / 2, cam.height / 2]
+    n = np.cross(c[f[:, 1]] - c[f[:, 0]], c[f[:, 2]] - c[f[:, 0]])
+    n /= np.linalg.norm(n, axis=1, keepdims=True)
+    front = n[:, 2] < 0
+    order = np.argsort(-c[f, 2].mean(axis=1))
+    image = np.zeros((cam.height, cam.width, 3), np.uint8)
+    shade = (255 * np.clip(-n[:, 2], 0, 1)).astype(int)
+    pts = np.round(uv[f] * 16).astype(np.int32)
+    for t in order:
+        if front[t]:
+            g = int(shade[t])
+            cv2.fillConvexPoly(image, pts[t], (g, g, g), lineType=cv2.LINE_8, shift=4)
+    return image
+
+
+def _median(fn, n: int = 15) -> float:  # type: ignore[no-untyped-def]
+    times = []
+    for _ in range(n):
+        t0 = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - t0)
+    return float(np.median(times))
+
+
+def test_render_side_by_side() -> None:
+    cam = Cam(np.diag([1.0, -1.0, -1.0]), np.array([0.0, 0.0, 0.5]), 1000.0, 512, 512)
+    m = trimesh.creation.icosphere(subdivisions=5, radius=0.1)
+    ours = _median(lambda: facesdk.render_mesh(m.vertices, m.faces, cam, normals=m.vertex_normals))
+    peer = _median(lambda: painter(m.vertices, m.faces, cam))
+    print(
+        f"\nrender 512x512, {len(m.faces)} triangles: facesdk (4x AA) {ours * 1e3:.1f} ms, "
+        f"OpenCV painter (no AA) {peer * 1e3:.1f} ms, ratio {ours / peer:.3f}"
+    )
+    assert ours < 0.050
