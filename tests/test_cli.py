@@ -189,3 +189,30 @@ def test_demo_runs_the_sample_subject(tmp_path: Path) -> None:
     rec = json.loads((tmp_path / "demo" / "reconstruction.json").read_text())
     truth = json.loads((tmp_path / "demo" / "truth.json").read_text())
     assert np.isfinite(rec["rms_px"]) and len(truth["cameras"]) == 5
+
+
+def test_reconstruct_with_photo_files_and_exif_focal(
+    tmp_path: Path, marks_doc: dict[str, Any]
+) -> None:
+    """Photos on disk: sizes checked against them, focal from EXIF, overlays drawn on them."""
+    from PIL import Image
+
+    for img in marks_doc["images"]:
+        w, h = img["width"], img["height"]
+        photo = Image.new("RGB", (w // 8, h // 8), (90, 120, 160)).resize((w, h))
+        exif = Image.Exif()
+        # FocalLengthIn35mmFilm (integer mm) that gives back this photo's focal length.
+        exif.get_ifd(0x8769)[0xA405] = round(img["focal_px"] * np.hypot(36, 24) / np.hypot(w, h))
+        photo.save(tmp_path / f"{img['view']}.jpg", quality=80, exif=exif.tobytes())
+        img["file"] = f"{img['view']}.jpg"
+        del img["focal_px"], img["width"], img["height"]
+    marks = tmp_path / "marks.json"
+    marks.write_text(json.dumps(marks_doc))
+    out = run("reconstruct", marks, "-o", tmp_path / "rec.json", "--overlay", tmp_path / "ov")
+    assert out.returncode == 0, out.stderr
+    rec = json.loads((tmp_path / "rec.json").read_text())
+    assert not any(v["focal_estimated"] for v in rec["views"])
+    assert rec["rms_px"] < 3.0  # the EXIF focal is rounded to whole millimetres
+    overlay = cv2.imread(str(tmp_path / "ov" / "00_front.png"))
+    # The photo's colour shows through (not the blank canvas).
+    assert abs(int(overlay[5, 5, 0]) - 160) < 10 and abs(int(overlay[5, 5, 2]) - 90) < 10

@@ -202,17 +202,23 @@ def test_inputs_other_than_a_path(sweep: list[dict[str, Any]], tmp_path: Any) ->
     assert ipd == pytest.approx(0.070)
 
 
-def test_two_views_are_enough_to_try() -> None:
-    s = synthetic_subject(5)
+def test_two_photos_that_see_every_landmark_are_enough() -> None:
+    s = synthetic_subject(5, noise_px=0.5)
+    rng = np.random.default_rng(0)
     doc = copy.deepcopy(s.marks)
-    doc["images"] = [doc["images"][0], doc["images"][4]]  # front and left
-    for img in doc["images"]:
-        img["marks"] = dict(s.marks["images"][0]["marks"]) if False else img["marks"]
-    shared = set(doc["images"][0]["marks"]) & set(doc["images"][1]["marks"])
-    for img in doc["images"]:
-        img["marks"] = {n: xy for n, xy in img["marks"].items() if n in shared}
-    # Only landmarks seen in both photos can be reconstructed; the rest are an error.
-    with pytest.raises(facesdk.MarksError, match="at least 2 photos"):
+    # Front and forehead photos, every landmark marked in both (ears included).
+    keep = [0, 1]
+    doc["images"] = [doc["images"][k] for k in keep]
+    for img, k in zip(doc["images"], keep, strict=True):
+        uv = s.cameras[k].project(s.points) + rng.normal(0, 0.5, (14, 2))
+        img["marks"] = {n: [float(x), float(y)] for n, (x, y) in zip(LANDMARKS, uv, strict=True)}
+    rec = facesdk.reconstruct(doc)
+    assert len(rec.views) == 2
+    assert rec.rms_px < 1.5
+    assert similarity_error(rec.points, s.points) < 5e-3
+    # A landmark seen in one photo only cannot be placed: that is a marks error.
+    del doc["images"][1]["marks"]["nose_tip"]
+    with pytest.raises(facesdk.MarksError, match="nose_tip"):
         facesdk.reconstruct(doc)
 
 
@@ -224,9 +230,13 @@ def _degenerate(kind: str) -> dict[str, Any]:
         for i, n in enumerate(img["marks"]):
             img["marks"][n] = [100.0 + 10 * i, 200.0 + 5 * i]
     elif kind == "same_photo":
-        for img in doc["images"][1:]:
-            img["marks"] = {n: doc["images"][0]["marks"][n] for n in doc["images"][0]["marks"]}
-            img["width"], img["height"] = doc["images"][0]["width"], doc["images"][0]["height"]
+        # Every photo is the front photo again: no parallax, so no depth.
+        uv = s.cameras[0].project(s.points)
+        marks = {n: [float(x), float(y)] for n, (x, y) in zip(LANDMARKS, uv, strict=True)}
+        for img in doc["images"]:
+            img["marks"] = dict(marks)
+            img["width"], img["height"] = s.cameras[0].width, s.cameras[0].height
+            img["focal_px"] = s.cameras[0].focal_px
     return doc
 
 
@@ -236,7 +246,5 @@ def test_collinear_marks_are_an_error() -> None:
 
 
 def test_photos_from_one_direction_are_an_error() -> None:
-    doc = _degenerate("same_photo")
-    # Every landmark of the front photo, copied into every view.
-    with pytest.raises((ReconstructionError, facesdk.MarksError)):
-        facesdk.reconstruct(doc)
+    with pytest.raises(ReconstructionError, match="do not determine depth"):
+        facesdk.reconstruct(_degenerate("same_photo"))
