@@ -16,6 +16,7 @@ __all__ = [
     "deform",
     "global_fit",
     "orthographic_step",
+    "paper_iteration",
     "perspective_eval",
     "render_mesh",
     "write_glb",
@@ -72,6 +73,22 @@ def orthographic_step(
     tolerance: float,
 ) -> tuple[_F64, _F64, _F64, _F64, _F64, _F64]:
     """Factor, upgrade and centre; returns (M, t, S, rotations, centroid, scale)."""
+
+def paper_iteration(
+    p: _F64,
+    q0: _F64,
+    view: _U32,
+    point: _U32,
+    focal: _F64,
+    m: _F64,
+    t: _F64,
+    s: _F64,
+    *,
+    max_iterations: int,
+    threshold_px: float,
+    stall_tolerance: float,
+) -> tuple[list[tuple[_F64, _F64, _F64, _F64, float]], int]:
+    """Both depth branches' best (shape, rotations, centroid, lambda, rms_px); passes."""
 
 def perspective_eval(
     p: _F64,

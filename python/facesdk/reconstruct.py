@@ -57,7 +57,6 @@ __all__ = [
 ]
 
 Array = NDArray[np.float64]
-_MIRROR = np.diag([1.0, 1.0, -1.0])
 _RP, _LP = LANDMARK_INDEX["right_pupil"], LANDMARK_INDEX["left_pupil"]
 _PAIRS = [
     (LANDMARK_INDEX[f"right_{p}"], LANDMARK_INDEX[f"left_{p}"])
@@ -273,12 +272,6 @@ def _cross(a: Array, b: Array) -> Array:
     return out
 
 
-def _with_third_row(R2: Array) -> Array:
-    """(F, 2, 3) orthonormal rows I, J -> (F, 3, 3) rotations with K = I × J."""
-    out: Array = np.concatenate([R2, _cross(R2[:, 0], R2[:, 1])[:, None, :]], axis=1)
-    return out
-
-
 def head_frame(points: Array) -> Array:
     """Rotation (3, 3) whose rows are the head axes, expressed in the points' frame.
 
@@ -339,9 +332,7 @@ class _PaperState:
     R: Array  # (F, 3, 3)
     c: Array  # (F, 2)
     lam: Array  # (F,)
-    depth: Array  # (V,) λ^f + S_n·K^f, the factor of step 3
     err: float  # RMS reprojection error, pixels
-    affine: _Affine
 
 
 def _affine_init(q: Array, mk: _Marks, n_views: int) -> _Affine:
@@ -362,48 +353,6 @@ def _affine_init(q: Array, mk: _Marks, n_views: int) -> _Affine:
     H = np.einsum("fni,nj->fij", qf, S1)
     X = np.linalg.solve(G, H.transpose(0, 2, 1)).transpose(0, 2, 1)
     return _Affine(X[:, :, :3], S, X[:, :, 3])
-
-
-def _step(
-    p: Array,
-    q: Array,
-    mk: _Marks,
-    focal: Array,
-    start: _Affine,
-    *,
-    iterations: int,
-    tolerance: float,
-) -> _PaperState:
-    """Steps 1 and 2 of a pass, in the native kernels of ``facesdk-recon``.
-
-    Step 1 factors the rescaled measurements q under orthography with missing marks
-    (the translation estimated with the motion) and upgrades to a metric shape; step 2
-    computes λ^f from the original measurements p, and with it the rescaling factors
-    and the perspective error.
-    """
-    try:
-        M, t, S, R, c, _scale = _core.orthographic_step(
-            q,
-            mk.view,
-            mk.point,
-            start.M,
-            start.t,
-            start.S,
-            max_iterations=iterations,
-            tolerance=tolerance,
-        )
-        lam, depth, err = _core.perspective_eval(p, mk.view, mk.point, focal, S, R, c)
-    except _core.ReconInputError as exc:
-        raise ReconstructionError(str(exc)) from None
-    return _PaperState(S, R, c, lam, depth, err, _Affine(M, S, t))
-
-
-def _mirrored(st: _PaperState, p: Array, mk: _Marks, focal: Array) -> _PaperState:
-    """The depth mirror of an iterate: S_z → −S_z, with the rotations to match."""
-    S = st.S @ _MIRROR
-    R = _with_third_row(st.R[:, :2] @ _MIRROR)
-    lam, depth, err = _core.perspective_eval(p, mk.view, mk.point, focal, S, R, st.c)
-    return _PaperState(S, R, st.c, lam, depth, err, _Affine(st.affine.M @ _MIRROR, S, st.affine.t))
 
 
 def _prior_depths(p: Array, mk: _Marks, n_views: int) -> Array:
@@ -437,47 +386,32 @@ def _paper_iteration(
 ) -> tuple[_PaperState, int]:
     """The iteration of §2.1 on normalized measurements p (V, 2), both depth branches.
 
+    The passes run in the native ``facesdk-recon`` (``paper_iteration``): factor the
+    rescaled measurements, upgrade, compute λ, rescale the original measurements, keep
+    each branch's mirror class from pass to pass and its best iterate, stop below the
+    threshold or on a stall. Here: the start, and the choice between the branches.
     ``depth0`` rescales the measurements of the first pass (step 3 before step 1);
     without it the first pass is orthographic, as in the paper.
     """
     q0 = p if depth0 is None else p * depth0[:, None]
     start = _affine_init(q0, mk, focal.shape[0])
-    first = _step(p, q0, mk, focal, start, iterations=50, tolerance=1e-10)
-    current = [first, _mirrored(first, p, mk, focal)]
-    best = list(current)
-    active = [True, True]
-    iterations = 1
-    for it in range(1, options.max_iterations):
-        if not any(active):
-            break
-        iterations = it + 1
-        for k in (0, 1):
-            if not active[k]:
-                continue
-            prev = current[k]
-            # Step 3: rescale the original measurements with the current estimate.
-            st = _step(
-                p, p * prev.depth[:, None], mk, focal, prev.affine, iterations=3, tolerance=1e-7
-            )
-            # Keep the branch: the factorization is defined only up to a mirror, so take
-            # the version of the new shape that is a rotation of the previous one (the
-            # orthogonal Procrustes map is a reflection exactly when det(SᵀS') < 0).
-            if np.linalg.det(prev.S.T @ st.S) < 0:
-                st = _mirrored(st, p, mk, focal)
-            stalled = st.err >= best[k].err or (
-                best[k].err - st.err < options.stall_tolerance * best[k].err
-            )
-            if st.err < best[k].err:
-                best[k] = st
-            current[k] = st
-            if st.err < options.threshold_px or stalled:
-                active[k] = False
-        # Drop a branch that is clearly worse than the other.
-        if all(active) and it >= 2:
-            if best[0].err > 2.0 * best[1].err:
-                active[0] = False
-            elif best[1].err > 2.0 * best[0].err:
-                active[1] = False
+    try:
+        branches, iterations = _core.paper_iteration(
+            p,
+            np.ascontiguousarray(q0),
+            mk.view,
+            mk.point,
+            focal,
+            start.M,
+            start.t,
+            start.S,
+            max_iterations=options.max_iterations,
+            threshold_px=options.threshold_px,
+            stall_tolerance=options.stall_tolerance,
+        )
+    except _core.ReconInputError as exc:
+        raise ReconstructionError(str(exc)) from None
+    best = [_PaperState(S, R, c, lam, err) for S, R, c, lam, err in branches]
     e0, e1 = best[0].err, best[1].err
     if min(e0, e1) > 0.95 * max(e0, e1):
         # The perspective cannot tell the branches apart (distant cameras): anatomy can.
@@ -576,18 +510,34 @@ def _studentized(pr: _Problem, x: _Params, keep: NDArray[np.bool_]) -> Array:
     A[:, 0, 2] = -f * Y[:, 0] * iz * iz
     A[:, 1, 2] = -f * Y[:, 1] * iz * iz
     JX = A @ x.R[pr.fi]
-    JtJ = JX.transpose(0, 2, 1) @ JX
-    H = np.zeros((x.X.shape[0], 3, 3))
-    np.add.at(H, pr.ni[keep], JtJ[keep])
+    JtJ = (JX.transpose(0, 2, 1) @ JX).reshape(-1, 9)
+    n_points = x.X.shape[0]
+    H = np.stack(
+        [np.bincount(pr.ni[keep], weights=JtJ[keep, k], minlength=n_points) for k in range(9)],
+        axis=1,
+    ).reshape(n_points, 3, 3)
     Hinv = np.linalg.inv(H + 1e-12 * np.eye(3))
     h = JX @ Hinv[pr.ni] @ JX.transpose(0, 2, 1)
-    sign = np.where(keep, -1.0, 1.0)[:, None, None]
-    # Redundancy matrix I ∓ h, its eigenvalues kept away from 0 (a mark that alone fixes
-    # a direction has no redundancy there and cannot be tested along it).
-    w, v = np.linalg.eigh(np.eye(2) + sign * h)
-    w = np.maximum(w, 0.05)
-    rv = np.einsum("vji,vj->vi", v, r)
-    out: Array = np.sqrt(np.sum(rv * rv / w, axis=1))
+    sign = np.where(keep, -1.0, 1.0)
+    # Redundancy matrix M = I ∓ h (symmetric 2×2), its eigenvalues kept away from 0 (a
+    # mark that alone fixes a direction has no redundancy there and cannot be tested
+    # along it); rᵀ M⁻¹ r from the closed-form eigen-decomposition.
+    a = 1.0 + sign * h[:, 0, 0]
+    b = sign * h[:, 0, 1]
+    d = 1.0 + sign * h[:, 1, 1]
+    mean, half = 0.5 * (a + d), np.sqrt(0.25 * (a - d) ** 2 + b * b)
+    w1, w2 = np.maximum(mean + half, 0.05), np.maximum(mean - half, 0.05)
+    # Unit eigenvector of the larger eigenvalue (any unit vector when M is isotropic).
+    ex, ey = b, (mean + half) - a
+    norm = np.hypot(ex, ey)
+    flat = norm < 1e-12
+    ex, ey = (
+        np.where(flat, 1.0, ex / np.where(flat, 1.0, norm)),
+        np.where(flat, 0.0, ey / np.where(flat, 1.0, norm)),
+    )
+    along = r[:, 0] * ex + r[:, 1] * ey
+    across = -r[:, 0] * ey + r[:, 1] * ex
+    out: Array = np.sqrt(along * along / w1 + across * across / w2)
     return out
 
 
@@ -674,15 +624,27 @@ def _check_views(subject: Subject, obs: Array, mask: Array) -> None:
         raise ReconstructionError(
             f"{subject.source}: {len(subject.views)} photo(s); at least 2 are needed"
         )
+    counts_per_view = mask.sum(axis=1)
+    # Spread of each photo's marks: the singular values of the centred marks, from the
+    # closed-form eigenvalues of their 2×2 scatter matrices.
+    pts = np.where(mask[..., None], obs, 0.0)
+    centred = np.where(
+        mask[..., None],
+        pts - pts.sum(axis=1, keepdims=True) / np.maximum(counts_per_view, 1)[:, None, None],
+        0.0,
+    )
+    sxx, syy = np.sum(centred[..., 0] ** 2, axis=1), np.sum(centred[..., 1] ** 2, axis=1)
+    sxy = np.sum(centred[..., 0] * centred[..., 1], axis=1)
+    half = np.sqrt(0.25 * (sxx - syy) ** 2 + sxy**2)
+    sv0 = np.sqrt(np.maximum(0.5 * (sxx + syy) + half, 0.0))
+    sv1 = np.sqrt(np.maximum(0.5 * (sxx + syy) - half, 0.0))
     for f, v in enumerate(subject.views):
-        n = int(mask[f].sum())
+        n = int(counts_per_view[f])
         if n < 4:
             raise ReconstructionError(
                 f"{subject.source}: view {v.view}: {n} marks; at least 4 are needed"
             )
-        pts = obs[f][mask[f]]
-        sv = np.linalg.svd(pts - pts.mean(axis=0), compute_uv=False)
-        if sv[0] < 1.0 or sv[1] < 0.02 * sv[0]:
+        if sv0[f] < 1.0 or sv1[f] < 0.02 * sv0[f]:
             raise ReconstructionError(
                 f"{subject.source}: view {v.view}: the marks lie on a line or a point, "
                 "so they cannot fix the pose of this photo"

@@ -184,6 +184,67 @@ fn orthographic_step<'py>(
     ))
 }
 
+type BranchOut<'py> = (
+    Bound<'py, PyArray2<f64>>,
+    Bound<'py, PyArray3<f64>>,
+    Bound<'py, PyArray2<f64>>,
+    Bound<'py, PyArray1<f64>>,
+    f64,
+);
+
+/// The paper's iteration (§2.1, steps 1–4), both depth branches.
+#[pyfunction]
+#[pyo3(signature = (
+    p, q0, view, point, focal, m, t, s, *, max_iterations, threshold_px, stall_tolerance
+))]
+#[allow(clippy::too_many_arguments)]
+fn paper_iteration<'py>(
+    py: Python<'py>,
+    p: PyReadonlyArray2<'py, f64>,
+    q0: PyReadonlyArray2<'py, f64>,
+    view: PyReadonlyArray1<'py, u32>,
+    point: PyReadonlyArray1<'py, u32>,
+    focal: PyReadonlyArray1<'py, f64>,
+    m: PyReadonlyArray3<'py, f64>,
+    t: PyReadonlyArray2<'py, f64>,
+    s: PyReadonlyArray2<'py, f64>,
+    max_iterations: usize,
+    threshold_px: f64,
+    stall_tolerance: f64,
+) -> PyResult<(Vec<BranchOut<'py>>, usize)> {
+    let p = rows::<2, f64>(&p, "p")?;
+    let q0 = rows::<2, f64>(&q0, "q0")?;
+    let marks = marks(&view, &point)?;
+    let focal: Vec<f64> = focal.as_array().iter().copied().collect();
+    let start = Affine {
+        m: mats::<2, 3>(&m, "m")?,
+        t: rows::<2, f64>(&t, "t")?,
+        s: rows::<3, f64>(&s, "s")?,
+    };
+    let options = facesdk_recon::IterationOptions {
+        max_iterations,
+        threshold_px,
+        stall_tolerance,
+    };
+    let result = py
+        .detach(|| facesdk_recon::paper_iteration(&p, &q0, &marks, &focal, start, &options))
+        .map_err(recon_err)?;
+    let branches = result
+        .branches
+        .into_iter()
+        .map(|b| {
+            (
+                to_array2(&b.shape).into_pyarray(py),
+                to_array3(&b.rotations).into_pyarray(py),
+                to_array2(&b.centroid).into_pyarray(py),
+                Array1::from(b.lambda).into_pyarray(py),
+                b.rms_px,
+            )
+        })
+        .collect();
+    Ok((branches, result.iterations))
+}
+
 type EvalOut<'py> = (Bound<'py, PyArray1<f64>>, Bound<'py, PyArray1<f64>>, f64);
 
 /// Step 2 of a pass: distance ratios, rescaling factors and the reprojection error.
@@ -739,6 +800,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(global_fit, m)?)?;
     m.add_function(wrap_pyfunction!(orthographic_step, m)?)?;
     m.add_function(wrap_pyfunction!(perspective_eval, m)?)?;
+    m.add_function(wrap_pyfunction!(paper_iteration, m)?)?;
     m.add_function(wrap_pyfunction!(bundle_adjust, m)?)?;
     Ok(())
 }

@@ -289,10 +289,15 @@ pub fn bundle_adjust(
                         for c1 in 0..n_cols[v1] {
                             let row = cam_cols[v1][c1];
                             for c2i in 0..n_cols[v2] {
+                                let col = cam_cols[v2][c2i];
+                                // The Cholesky solve reads the lower triangle only.
+                                if col > row {
+                                    continue;
+                                }
                                 let s = w1p[c1][0] * w2[c2i][0]
                                     + w1p[c1][1] * w2[c2i][1]
                                     + w1p[c1][2] * w2[c2i][2];
-                                a.add(row, cam_cols[v2][c2i], -s);
+                                a.add(row, col, -s);
                             }
                         }
                     }

@@ -162,6 +162,8 @@ pub fn factorize(
                 }
                 let s = state.s[n];
                 let j = [s[0], s[1], s[2], 1.0];
+                let jj: [[f64; 4]; 4] =
+                    std::array::from_fn(|i| std::array::from_fn(|k| j[i] * j[k]));
                 let p = &pinv[n];
                 let pg = crate::dense::mat_vec(p, &gp[n]);
                 let members = &order[start[n]..start[n + 1]];
@@ -178,12 +180,17 @@ pub fn factorize(
                         for &v2 in members {
                             let f2 = marks[v2].view as usize;
                             for k2 in 0..2 {
+                                let r2 = 2 * f2 + k2;
+                                // The Cholesky solve reads the lower triangle only.
+                                if r2 > r1 {
+                                    continue;
+                                }
                                 let m2 = state.m[f2][k2];
                                 let c = pm1[0] * m2[0] + pm1[1] * m2[1] + pm1[2] * m2[2];
-                                let r2 = 2 * f2 + k2;
-                                for i in 0..4 {
-                                    for k in 0..4 {
-                                        a.add(4 * r1 + i, 4 * r2 + k, -c * j[i] * j[k]);
+                                for (i, jj_row) in jj.iter().enumerate() {
+                                    let start = (4 * r1 + i) * dim + 4 * r2;
+                                    for (cell, &x) in a.a[start..start + 4].iter_mut().zip(jj_row) {
+                                        *cell -= c * x;
                                     }
                                 }
                             }

@@ -34,7 +34,10 @@ mod paper;
 pub use bundle::{bundle_adjust, BundleOptions, BundleProblem, BundleReport, BundleState};
 pub use error::ReconError;
 pub use factor::{factorize, Affine, FactorReport};
-pub use paper::{orthographic_step, perspective_eval, OrthoStep, PerspectiveEval};
+pub use paper::{
+    orthographic_step, paper_iteration, perspective_eval, BranchResult, IterationOptions,
+    IterationResult, OrthoStep, PerspectiveEval,
+};
 
 /// One mark: which photo, which landmark.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]

@@ -352,3 +352,177 @@ mod tests {
         assert!(ev.rms_px < 1e-9);
     }
 }
+
+/// Settings of [`paper_iteration`] (the paper's step 4).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct IterationOptions {
+    /// The paper's "predetermined number of iterations".
+    pub max_iterations: usize,
+    /// Stop a branch when its RMS error is below this, pixels.
+    pub threshold_px: f64,
+    /// Stop a branch when a pass improves its best error by less than this fraction.
+    pub stall_tolerance: f64,
+}
+
+/// The best iterate of one depth branch.
+#[derive(Debug, Clone, PartialEq)]
+pub struct BranchResult {
+    /// The shape S (centred).
+    pub shape: Vec<V3>,
+    /// Per photo the rotation with rows I, J, K.
+    pub rotations: Vec<M3>,
+    /// Per photo c of equation (1).
+    pub centroid: Vec<[f64; 2]>,
+    /// Per photo λ.
+    pub lambda: Vec<f64>,
+    /// RMS perspective reprojection error, pixels.
+    pub rms_px: f64,
+}
+
+/// What [`paper_iteration`] returns: the best iterate of each branch (the first pass's
+/// factorization and its depth mirror) and the number of passes run.
+#[derive(Debug, Clone, PartialEq)]
+pub struct IterationResult {
+    /// Branch 0 starts from the factorization as found, branch 1 from its mirror.
+    pub branches: [BranchResult; 2],
+    /// Passes of the iteration (the first, orthographic one included).
+    pub iterations: usize,
+}
+
+#[derive(Clone)]
+struct State {
+    affine: Affine,
+    step: OrthoStep,
+    eval: PerspectiveEval,
+}
+
+impl State {
+    fn result(&self) -> BranchResult {
+        BranchResult {
+            shape: self.affine.s.clone(),
+            rotations: self.step.rotations.clone(),
+            centroid: self.step.centroid.clone(),
+            lambda: self.eval.lambda.clone(),
+            rms_px: self.eval.rms_px,
+        }
+    }
+}
+
+/// The depth mirror S_z → −S_z of an iterate, with the rotations to match.
+fn mirrored(
+    st: &State,
+    p: &[[f64; 2]],
+    marks: &[Mark],
+    focal: &[f64],
+) -> Result<State, ReconError> {
+    let flip = |v: [f64; 3]| [v[0], v[1], -v[2]];
+    let mut affine = st.affine.clone();
+    for rows in &mut affine.m {
+        *rows = [flip(rows[0]), flip(rows[1])];
+    }
+    for s in &mut affine.s {
+        *s = flip(*s);
+    }
+    let mut step = st.step.clone();
+    for r in &mut step.rotations {
+        let (i, j) = (flip(r[0]), flip(r[1]));
+        *r = [i, j, cross(&i, &j)];
+    }
+    let eval = perspective_eval(p, marks, focal, &affine.s, &step.rotations, &step.centroid)?;
+    Ok(State { affine, step, eval })
+}
+
+fn det_cross(a: &[V3], b: &[V3]) -> f64 {
+    // det(Aᵀ B) for the 3×3 matrix Σ_n a_n b_nᵀ.
+    let mut m = [[0.0; 3]; 3];
+    for (x, y) in a.iter().zip(b) {
+        for i in 0..3 {
+            for j in 0..3 {
+                m[i][j] += x[i] * y[j];
+            }
+        }
+    }
+    m[0][0] * (m[1][1] * m[2][2] - m[1][2] * m[2][1])
+        - m[0][1] * (m[1][0] * m[2][2] - m[1][2] * m[2][0])
+        + m[0][2] * (m[1][0] * m[2][1] - m[1][1] * m[2][0])
+}
+
+/// The paper's iteration (§2.1, steps 1–4) on normalized measurements `p`, both depth
+/// branches.
+///
+/// The first pass factors `q0` (the measurements themselves for the paper's orthographic
+/// start, or measurements already rescaled by known depths) from `start`; every later
+/// pass rescales the *original* measurements, `q = p (λ + S·K)`, factors them from the
+/// previous factorization, upgrades, and computes λ and the error. Each branch keeps its
+/// mirror class from pass to pass (the new shape is mirrored when det(S_oldᵀ S_new) < 0),
+/// stops below `threshold_px` or when it stalls, and keeps its best iterate; after the
+/// third pass a branch more than twice as bad as the other is dropped.
+///
+/// # Errors
+/// As [`orthographic_step`] and [`perspective_eval`].
+pub fn paper_iteration(
+    p: &[[f64; 2]],
+    q0: &[[f64; 2]],
+    marks: &[Mark],
+    focal: &[f64],
+    start: Affine,
+    options: &IterationOptions,
+) -> Result<IterationResult, ReconError> {
+    let mut affine = start;
+    let step = orthographic_step(q0, marks, &mut affine, 50, 1e-8)?;
+    let eval = perspective_eval(p, marks, focal, &affine.s, &step.rotations, &step.centroid)?;
+    let first = State { affine, step, eval };
+    let second = mirrored(&first, p, marks, focal)?;
+    let mut current = [first, second];
+    let mut best = current.clone();
+    let mut active = [true, true];
+    let mut iterations = 1;
+    for it in 1..options.max_iterations {
+        if !active.iter().any(|&a| a) {
+            break;
+        }
+        iterations = it + 1;
+        for k in 0..2 {
+            if !active[k] {
+                continue;
+            }
+            let prev = &current[k];
+            let q: Vec<[f64; 2]> = p
+                .iter()
+                .zip(&prev.eval.depth)
+                .map(|(pv, d)| [pv[0] * d, pv[1] * d])
+                .collect();
+            let mut affine = prev.affine.clone();
+            let step = orthographic_step(&q, marks, &mut affine, 3, 1e-7)?;
+            let eval =
+                perspective_eval(p, marks, focal, &affine.s, &step.rotations, &step.centroid)?;
+            let mut st = State { affine, step, eval };
+            if det_cross(&prev.affine.s, &st.affine.s) < 0.0 {
+                st = mirrored(&st, p, marks, focal)?;
+            }
+            let best_err = best[k].eval.rms_px;
+            let stalled = st.eval.rms_px >= best_err
+                || best_err - st.eval.rms_px < options.stall_tolerance * best_err;
+            if st.eval.rms_px < best_err {
+                best[k] = st.clone();
+            }
+            let done = st.eval.rms_px < options.threshold_px || stalled;
+            current[k] = st;
+            if done {
+                active[k] = false;
+            }
+        }
+        if active[0] && active[1] && it >= 2 {
+            let (e0, e1) = (best[0].eval.rms_px, best[1].eval.rms_px);
+            if e0 > 2.0 * e1 {
+                active[0] = false;
+            } else if e1 > 2.0 * e0 {
+                active[1] = false;
+            }
+        }
+    }
+    Ok(IterationResult {
+        branches: [best[0].result(), best[1].result()],
+        iterations,
+    })
+}
