@@ -216,3 +216,14 @@ def test_reconstruct_with_photo_files_and_exif_focal(
     overlay = cv2.imread(str(tmp_path / "ov" / "00_front.png"))
     # The photo's colour shows through (not the blank canvas).
     assert abs(int(overlay[5, 5, 0]) - 160) < 10 and abs(int(overlay[5, 5, 2]) - 90) < 10
+
+
+def test_head_export_and_info(tmp_path: Path) -> None:
+    out = run("head", "export", tmp_path / "generic.glb", "--with-control-mesh")
+    assert out.returncode == 0, out.stderr
+    scene = __import__("trimesh").load(tmp_path / "generic.glb", force="scene")
+    assert {"head", "control", "right_iris", "left_pupil"} <= set(scene.geometry)
+    info = run("head", "info")
+    assert info.returncode == 0
+    assert "inter-pupillary distance (mm): 63.0" in info.stdout
+    assert "control nodes:" in info.stdout

@@ -103,6 +103,24 @@ def _cmd_import_csv(args: argparse.Namespace) -> int:
     return _write_imported(doc, args.output)
 
 
+def _cmd_head_export(args: argparse.Namespace) -> int:
+    from .export import write_glb
+    from .head import generic_head, head_meshes
+
+    head = generic_head(detail=args.detail)
+    path = write_glb(args.output, head_meshes(head, with_control_mesh=args.with_control_mesh))
+    print(f"{path}: generic head, {head.geometry.n_vertices} vertices")
+    return EXIT_OK
+
+
+def _cmd_head_info(args: argparse.Namespace) -> int:
+    from .head import _counts, generic_head
+
+    for key, value in _counts(generic_head(detail=args.detail)).items():
+        print(f"{key}: {value}")
+    return EXIT_OK
+
+
 def _cmd_demo(args: argparse.Namespace) -> int:
     from .demo import run_demo
 
@@ -183,6 +201,28 @@ def build_parser() -> argparse.ArgumentParser:
     cs.add_argument("--size", action="append", default=[], metavar="VIEW=WxH")
     cs.add_argument("--ipd-mm", type=float)
     cs.set_defaults(run=_cmd_import_csv)
+
+    head = sub.add_parser(
+        "head", help="the generic head", description="The project's generic head."
+    )
+    hsub = head.add_subparsers(dest="head_command", required=True, metavar="ACTION")
+    he = hsub.add_parser(
+        "export",
+        help="write the generic head as GLB",
+        description="Write the generic head (skin, eyes, optionally the control mesh) as GLB, "
+        "with the 14 landmarks in the head node's extras.",
+    )
+    he.add_argument("output", type=Path)
+    he.add_argument("--with-control-mesh", action="store_true")
+    he.add_argument("--detail", choices=["default", "high"], default="default")
+    he.set_defaults(run=_cmd_head_export)
+    hi = hsub.add_parser(
+        "info",
+        help="counts and proportions of the generic head",
+        description="Print the counts and proportions of the generic head.",
+    )
+    hi.add_argument("--detail", choices=["default", "high"], default="default")
+    hi.set_defaults(run=_cmd_head_info)
 
     d = sub.add_parser(
         "demo",

@@ -1,0 +1,339 @@
+"""The generic head's meshes: geometry, control mesh, eyes, UVs, landmarks, regions, parts.
+
+The geometry mesh samples the star-shaped surface of :mod:`.shape` on a grid of
+directions (azimuth φ around the vertical axis, φ = 0 facing +Z; polar angle θ from the
+crown down to the neck cut), denser toward the face, closed by a fan at the crown and a
+flat disc at the neck. The UV layout is the grid itself: u runs with φ (the seam at the
+back of the head, φ = ±π), v with θ (crown at the top of the image), both warped the
+same way as the sampling, so the face gets most texels. The control mesh samples the
+same surface on a coarse grid with the same warps.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import NDArray
+
+from ..landmarks import LANDMARKS
+from .shape import CENTRE, NECK_CUT_Y, HeadShape
+
+Array = NDArray[np.float64]
+MM = 1e-3
+
+#: Polar angle of the last ring before the neck cut (the cut itself closes the mesh).
+THETA_MAX = np.radians(168.0)
+#: Eyeballs: radius (mm) and how far the cornea stands in front of the skin at the pupil.
+EYE_RADIUS = 12.0
+CORNEA_PROUD = 1.5
+IRIS_ANGLE = np.radians(30.0)
+PUPIL_ANGLE = np.radians(11.0)
+
+
+def _warp(s: Array, *, density: float) -> Array:
+    """Map s in [-1, 1] to [-1, 1], `density` times denser than average at s = 0."""
+    a = 1.0 / density
+    out: Array = a * s + (1.0 - a) * s**3
+    return out
+
+
+def _grid(n_phi: int, n_theta: int) -> tuple[Array, Array, Array, Array]:
+    """Directions of a (n_theta, n_phi + 1) grid, its (φ, θ) and its UVs."""
+    su = np.linspace(-1.0, 1.0, n_phi + 1)
+    phi = np.pi * _warp(su, density=3.0)
+    # θ: the face band (brows to chin, θ ≈ 60°..130°) gets the most rows.
+    sv = np.linspace(-1.0, 1.0, n_theta)
+    top = np.radians(3.0)
+    mid, half = 0.5 * (top + THETA_MAX), 0.5 * (THETA_MAX - top)
+    theta = mid + half * _warp(sv, density=2.2)
+    th, ph = np.meshgrid(theta, phi, indexing="ij")
+    d = np.stack([np.sin(th) * np.sin(ph), np.cos(th), np.sin(th) * np.cos(ph)], axis=-1)
+    uu, vv = np.meshgrid((su + 1) / 2, (sv + 1) / 2, indexing="xy")
+    uv = np.stack([uu, vv * 0.94 + 0.03], axis=-1)
+    return d, th, ph, uv
+
+
+@dataclass(frozen=True)
+class Landmark:
+    """A point on the geometry mesh: a triangle and barycentric weights."""
+
+    name: str
+    triangle: int
+    weights: tuple[float, float, float]
+    position: tuple[float, float, float]
+
+
+@dataclass(frozen=True)
+class SurfaceMesh:
+    """A triangle mesh with UVs (metres)."""
+
+    vertices: NDArray[np.float32]
+    faces: NDArray[np.uint32]
+    normals: NDArray[np.float32]
+    uvs: NDArray[np.float32]
+
+    @property
+    def n_vertices(self) -> int:
+        return int(self.vertices.shape[0])
+
+
+@dataclass(frozen=True)
+class GenericHead:
+    """The project's generic head, every part of it in metres.
+
+    Attributes
+    ----------
+    geometry : SurfaceMesh
+        The skin, closed, with UVs.
+    control_vertices : (K, 3) float32, control_faces : (M, 3) uint32
+        The coarse control mesh of §2.3.
+    eyes : dict[str, SurfaceMesh]
+        ``{side}_sclera``, ``{side}_iris``, ``{side}_pupil`` for side in right, left.
+    landmarks : dict[str, Landmark]
+    regions : (T,) uint8
+        Texture region of each geometry triangle: index into :data:`REGIONS`.
+    boundary : (T,) bool
+        Triangles next to a triangle of another region.
+    parts : dict[str, (n,) uint32]
+        Named vertex groups of the geometry mesh.
+    seam : (n, 2) uint32
+        Pairs of geometry vertices at the same position on the UV seam.
+    """
+
+    geometry: SurfaceMesh
+    control_vertices: NDArray[np.float32]
+    control_faces: NDArray[np.uint32]
+    eyes: dict[str, SurfaceMesh]
+    landmarks: dict[str, Landmark]
+    regions: NDArray[np.uint8]
+    boundary: NDArray[np.bool_]
+    parts: dict[str, NDArray[np.uint32]] = field(default_factory=dict)
+    seam: NDArray[np.uint32] = field(default_factory=lambda: np.zeros((0, 2), np.uint32))
+
+    def landmark_points(self) -> Array:
+        """(14, 3) float64 landmark positions, in :data:`facesdk.LANDMARKS` order."""
+        return np.array([self.landmarks[n].position for n in LANDMARKS], dtype=np.float64)
+
+
+#: The five texture regions of §2.5, one per photo.
+REGIONS = ("front", "forehead", "chin", "right", "left")
+
+
+def _surface(
+    shape: HeadShape, n_phi: int, n_theta: int
+) -> tuple[Array, NDArray[np.int64], Array, NDArray[np.int64]]:
+    """Vertices (mm), faces, UVs and the seam of a sampled surface with its two caps."""
+    d, _, _, uv = _grid(n_phi, n_theta)
+    rows, cols = d.shape[:2]
+    p = shape.points(d.reshape(-1, 3)).reshape(rows, cols, 3)
+    verts = [p.reshape(-1, 3)]
+    uvs = [uv.reshape(-1, 2)]
+    idx = np.arange(rows * cols).reshape(rows, cols)
+    faces = []
+    a, b = idx[:-1, :-1], idx[:-1, 1:]
+    c, e = idx[1:, :-1], idx[1:, 1:]
+    # Counter-clockwise seen from outside: θ grows downward, φ grows toward +X.
+    faces.append(np.stack([a, c, b], -1).reshape(-1, 3))
+    faces.append(np.stack([b, c, e], -1).reshape(-1, 3))
+    # Crown: a fan to one vertex on the axis.
+    crown = shape.points(np.array([[0.0, 1.0, 0.0]]))
+    top = rows * cols
+    verts.append(crown)
+    uvs.append(np.array([[0.5, 0.0]]))
+    faces.append(np.stack([np.full(cols - 1, top), idx[0, :-1], idx[0, 1:]], -1)[:, [0, 1, 2]])
+    # Neck: the lowest rows already lie on the cut plane (the radius is clipped to it);
+    # a fan to a centre point closes the disc.
+    last = p[-1]
+    centre = np.array([[CENTRE[0], NECK_CUT_Y, float(np.mean(last[:-1, 2]))]])
+    bottom = top + 1
+    verts.append(centre)
+    uvs.append(np.array([[0.5, 1.0]]))
+    faces.append(np.stack([idx[-1, 1:], idx[-1, :-1], np.full(cols - 1, bottom)], -1))
+    seam = np.stack([idx[:, 0], idx[:, -1]], -1)
+    return (
+        np.concatenate(verts),
+        np.concatenate(faces).astype(np.int64),
+        np.concatenate(uvs),
+        seam.astype(np.int64),
+    )
+
+
+def _normals(v: Array, f: NDArray[np.int64], seam: NDArray[np.int64]) -> Array:
+    fn = np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]])
+    acc = np.zeros_like(v)
+    for k in range(3):
+        np.add.at(acc, f[:, k], fn)
+    # Seam copies share one normal so the shading has no crease there.
+    both = acc[seam[:, 0]] + acc[seam[:, 1]]
+    acc[seam[:, 0]] = both
+    acc[seam[:, 1]] = both
+    out: Array = acc / np.linalg.norm(acc, axis=1, keepdims=True)
+    return out
+
+
+def _closest_on_mesh(
+    v: Array, f: NDArray[np.int64], q: Array
+) -> tuple[int, tuple[float, float, float], Array]:
+    """Closest point of the mesh to q: triangle, barycentric weights, point."""
+    cen = v[f].mean(axis=1)
+    near = np.argsort(np.linalg.norm(cen - q, axis=1))[:64]
+    best: tuple[float, int, tuple[float, float, float], Array] = (np.inf, -1, (1.0, 0.0, 0.0), q)
+    for t in near:
+        a, b, c = v[f[t]]
+        # Project onto the plane, then clamp to the triangle via a few edge projections.
+        ab, ac = b - a, c - a
+        m = np.array([[ab @ ab, ab @ ac], [ab @ ac, ac @ ac]])
+        rhs = np.array([ab @ (q - a), ac @ (q - a)])
+        s, u = np.linalg.solve(m, rhs)
+        w = np.array([1 - s - u, s, u])
+        if (w < 0).any():
+            w = np.clip(w, 0, None)
+            w /= w.sum()
+        pt = w[0] * a + w[1] * b + w[2] * c
+        dist = float(np.linalg.norm(pt - q))
+        if dist < best[0]:
+            best = (dist, int(t), (float(w[0]), float(w[1]), float(w[2])), pt)
+    return best[1], best[2], best[3]
+
+
+def _skin_behind(shape: HeadShape, p: Array) -> Array:
+    """The surface point with the x and y of p, on the front of the head."""
+    q = p.copy()
+    for _ in range(8):
+        d = (q - CENTRE) / np.linalg.norm(q - CENTRE)
+        s = shape.points(d[None])[0]
+        q = np.array([p[0], p[1], s[2]])
+    out: Array = q
+    return out
+
+
+def _eye(centre: Array, side: str) -> dict[str, SurfaceMesh]:
+    """Sclera, iris and pupil of one eyeball (mm in, metres out), looking along +Z."""
+    n_t, n_p = 24, 48
+    theta = np.linspace(0.0, np.pi, n_t + 1)  # 0 at the front pole
+    phi = np.linspace(0.0, 2 * np.pi, n_p + 1)
+    th, ph = np.meshgrid(theta, phi, indexing="ij")
+    d = np.stack([np.sin(th) * np.cos(ph), np.sin(th) * np.sin(ph), np.cos(th)], -1)
+    v = centre + EYE_RADIUS * d
+    idx = np.arange((n_t + 1) * (n_p + 1)).reshape(n_t + 1, n_p + 1)
+    a, b, c, e = idx[:-1, :-1], idx[:-1, 1:], idx[1:, :-1], idx[1:, 1:]
+    # Counter-clockwise seen from outside.
+    faces = np.concatenate(
+        [np.stack([a, c, b], -1).reshape(-1, 3), np.stack([b, c, e], -1).reshape(-1, 3)]
+    )
+    flat = v.reshape(-1, 3)
+    normals = d.reshape(-1, 3)
+    uv = np.stack([ph / (2 * np.pi), th / np.pi], -1).reshape(-1, 2)
+    # Drop the degenerate triangles at the two poles.
+    area = np.linalg.norm(
+        np.cross(flat[faces[:, 1]] - flat[faces[:, 0]], flat[faces[:, 2]] - flat[faces[:, 0]]),
+        axis=1,
+    )
+    faces = faces[area > 1e-9]
+    polar = np.arccos(np.clip(normals[faces].mean(axis=1) @ np.array([0.0, 0.0, 1.0]), -1, 1))
+    out = {}
+    for part, lo, hi in (
+        ("pupil", 0.0, PUPIL_ANGLE),
+        ("iris", PUPIL_ANGLE, IRIS_ANGLE),
+        ("sclera", IRIS_ANGLE, np.pi + 1),
+    ):
+        sel = faces[(polar >= lo) & (polar < hi)]
+        used, remap = np.unique(sel, return_inverse=True)
+        out[f"{side}_{part}"] = SurfaceMesh(
+            (flat[used] * MM).astype(np.float32),
+            remap.reshape(-1, 3).astype(np.uint32),
+            normals[used].astype(np.float32),
+            uv[used].astype(np.float32),
+        )
+    return out
+
+
+def _regions(v: Array, f: NDArray[np.int64]) -> tuple[NDArray[np.uint8], NDArray[np.bool_]]:
+    cen = v[f].mean(axis=1)
+    d = cen - CENTRE
+    azimuth = np.degrees(np.arctan2(d[:, 0], d[:, 2]))
+    y = cen[:, 1]
+    region = np.where(azimuth < 0, 3, 4).astype(np.uint8)  # right, left
+    frontal = np.abs(azimuth) < 42.0
+    region[frontal & (y >= 28.0)] = 1  # forehead (and the front of the scalp)
+    region[(np.abs(azimuth) < 55.0) & (y >= 60.0)] = 1
+    region[frontal & (y < 28.0) & (y >= -84.0)] = 0  # front
+    region[(np.abs(azimuth) < 60.0) & (y < -84.0) & (y > -150.0)] = 2  # chin
+    # Boundary: a triangle sharing an edge with a triangle of another region.
+    edges = np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]])
+    owner = np.tile(np.arange(len(f)), 3)
+    key = np.sort(edges, axis=1)
+    order = np.lexsort((key[:, 1], key[:, 0]))
+    key, owner = key[order], owner[order]
+    same = np.all(key[1:] == key[:-1], axis=1)
+    t1, t2 = owner[:-1][same], owner[1:][same]
+    differ = region[t1] != region[t2]
+    boundary = np.zeros(len(f), bool)
+    boundary[t1[differ]] = True
+    boundary[t2[differ]] = True
+    return region, boundary
+
+
+def _parts(v: Array) -> dict[str, NDArray[np.uint32]]:
+    x, y, z = v[:, 0], v[:, 1], v[:, 2]
+    front = z > -40.0
+    groups: dict[str, NDArray[np.bool_]] = {}
+    for side, sx in (("right", -1.0), ("left", 1.0)):
+        lx = sx * x
+        groups[f"brow_{side}"] = front & (lx > 8) & (lx < 48) & (y > 14) & (y < 34)
+        groups[f"upper_eyelid_{side}"] = (
+            front & (np.hypot((lx - 31.5) / 16, (y - 4) / 7) < 1) & (y >= 0)
+        )
+        groups[f"lower_eyelid_{side}"] = (
+            front & (np.hypot((lx - 31.5) / 16, (y + 3) / 7) < 1) & (y < 0)
+        )
+        groups[f"mouth_corner_{side}"] = front & (np.hypot((lx - 25) / 7, (y + 71) / 7) < 1)
+        groups[f"cheek_{side}"] = front & (np.hypot((lx - 42) / 16, (y + 35) / 18) < 1)
+        groups[f"nose_wing_{side}"] = front & (np.hypot((lx - 16) / 6, (y + 43) / 6) < 1)
+    groups["upper_lip"] = front & (np.abs(x) < 24) & (y <= -56) & (y > -71)
+    groups["lower_lip"] = front & (np.abs(x) < 22) & (y <= -71) & (y > -86)
+    groups["jaw"] = (y < -70) & (y > -130) & (z > -90)
+    return {k: np.flatnonzero(m).astype(np.uint32) for k, m in groups.items()}
+
+
+def build_head(*, detail: str = "default") -> GenericHead:
+    """Generate the generic head. ``detail``: ``"default"`` (~20k vertices) or ``"high"``."""
+    n_phi, n_theta = {"default": (180, 110), "high": (420, 230)}[detail]
+    shape = HeadShape()
+    v, f, uv, seam = _surface(shape, n_phi, n_theta)
+    normals = _normals(v, f, seam)
+    landmarks = {}
+    for name in LANDMARKS:
+        target = np.array(shape.landmark_targets[shape.landmark_names.index(name)])
+        if name.endswith("_pupil"):
+            # The skin straight behind the pupil (the pupil itself is on the eyeball).
+            target = _skin_behind(shape, target)
+        t, w, pt = _closest_on_mesh(v, f, target)
+        landmarks[name] = Landmark(name, t, w, tuple(float(c) * MM for c in pt))  # type: ignore[arg-type]
+    eyes: dict[str, SurfaceMesh] = {}
+    for side, sx in (("right", -1.0), ("left", 1.0)):
+        pupil = np.array(shape.landmark_targets[shape.landmark_names.index(f"{side}_pupil")])
+        centre = pupil + np.array([0.0, 0.0, CORNEA_PROUD - EYE_RADIUS])
+        del sx
+        eyes.update(_eye(centre, side))
+    regions, boundary = _regions(v, f)
+    cv, cf, _, _ = _surface(shape, 22, 14)
+    # The control mesh sits a hair outside the skin so every node reaches it from below.
+    control = CENTRE + (cv - CENTRE) * 1.002
+    return GenericHead(
+        geometry=SurfaceMesh(
+            (v * MM).astype(np.float32),
+            f.astype(np.uint32),
+            normals.astype(np.float32),
+            uv.astype(np.float32),
+        ),
+        control_vertices=(control * MM).astype(np.float32),
+        control_faces=cf.astype(np.uint32),
+        eyes=eyes,
+        landmarks=landmarks,
+        regions=regions,
+        boundary=boundary,
+        parts=_parts(v),
+        seam=seam.astype(np.uint32),
+    )

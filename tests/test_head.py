@@ -1,0 +1,201 @@
+"""The generic head: topology, proportions, UVs, regions, parts, rig, export, and a face."""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+import trimesh
+
+import facesdk
+from facesdk import LANDMARKS
+from facesdk.anthropometry import MEAN_HEAD_MM
+from facesdk.head import REGIONS, generic_head, head_meshes
+
+from .test_export import validate
+
+
+@pytest.fixture(scope="module")
+def head() -> facesdk.head.GenericHead:
+    return generic_head()
+
+
+def test_counts_and_a_closed_manifold_skin(head: facesdk.head.GenericHead) -> None:
+    g = head.geometry
+    assert 10_000 <= g.n_vertices <= 30_000
+    welded = trimesh.Trimesh(g.vertices, g.faces, process=True)  # joins the UV seam
+    assert welded.is_watertight and welded.is_winding_consistent
+    assert welded.euler_number == 2  # one closed surface, no handles
+    assert welded.volume > 0  # outward normals
+    assert 0.003 < welded.volume < 0.006  # m³: a head with a neck stub
+    # Smooth, unit vertex normals pointing out.
+    np.testing.assert_allclose(np.linalg.norm(g.normals, axis=1), 1.0, atol=1e-5)
+    centre = g.vertices.mean(axis=0)
+    assert np.mean(np.einsum("ij,ij->i", g.normals, g.vertices - centre) > 0) > 0.97
+    # No degenerate triangles.
+    v, f = g.vertices.astype(np.float64), g.faces.astype(np.int64)
+    area = 0.5 * np.linalg.norm(np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]]), axis=1)
+    assert area.min() > 1e-8
+
+
+def test_landmarks_follow_the_cited_proportions(head: facesdk.head.GenericHead) -> None:
+    points = head.landmark_points() * 1000
+    for i, name in enumerate(LANDMARKS):
+        assert np.linalg.norm(points[i] - MEAN_HEAD_MM[name]) < 2.0, name
+        lm = head.landmarks[name]
+        tri = head.geometry.vertices[head.geometry.faces[lm.triangle]].astype(np.float64)
+        np.testing.assert_allclose(np.asarray(lm.weights) @ tri, lm.position, atol=1e-6)
+    ipd = np.linalg.norm(
+        points[LANDMARKS.index("left_pupil")] - points[LANDMARKS.index("right_pupil")]
+    )
+    assert ipd == pytest.approx(63.0, abs=0.05)
+    # The ears stand out of the head's side: their landmarks are far off the midline.
+    for name in ("right_ear_top", "left_ear_top", "right_ear_bottom", "left_ear_bottom"):
+        assert abs(points[LANDMARKS.index(name)][0]) > 65
+
+
+def test_eyes_sit_in_their_orbits(head: facesdk.head.GenericHead) -> None:
+    assert sorted(head.eyes) == sorted(
+        f"{s}_{p}" for s in ("right", "left") for p in ("sclera", "iris", "pupil")
+    )
+    for side in ("right", "left"):
+        pts = np.concatenate(
+            [head.eyes[f"{side}_{p}"].vertices for p in ("sclera", "iris", "pupil")]
+        )
+        centre = 0.5 * (pts.min(axis=0) + pts.max(axis=0))
+        pupil = np.asarray(head.landmarks[f"{side}_pupil"].position)
+        assert abs(centre[0] - pupil[0]) < 1e-3 and abs(centre[1] - pupil[1]) < 1e-3
+        front = head.eyes[f"{side}_pupil"].vertices[:, 2].max()
+        assert 0.0 < front - pupil[2] < 0.004  # the cornea stands just proud of the skin
+
+
+def test_uv_layout(head: facesdk.head.GenericHead) -> None:
+    g = head.geometry
+    uv = g.uvs.astype(np.float64)[g.faces]
+    assert uv.min() >= 0 and uv.max() <= 1
+    signed = 0.5 * (
+        (uv[:, 1, 0] - uv[:, 0, 0]) * (uv[:, 2, 1] - uv[:, 0, 1])
+        - (uv[:, 2, 0] - uv[:, 0, 0]) * (uv[:, 1, 1] - uv[:, 0, 1])
+    )
+    # Every triangle mapped, all with the same orientation (none folded over).
+    assert (signed < 0).all()
+    # No two charts overlap: the summed area of the UV triangles equals the area of
+    # their union (rasterized at 2048²) only when nothing is covered twice.
+    size = 2048
+    union = np.zeros((size, size), np.uint8)
+    cv2.fillPoly(union, list(np.round(uv * size).astype(np.int32)), 1)
+    assert abs(np.abs(signed).sum() - union.sum() / size**2) < 0.02
+    # The face (front, forehead and chin regions) gets at least 40 % of the texels.
+    face = head.regions < 3
+    assert np.abs(signed[face]).sum() / np.abs(signed).sum() >= 0.40
+
+
+def test_regions_and_boundaries(head: facesdk.head.GenericHead) -> None:
+    assert REGIONS == ("front", "forehead", "chin", "right", "left")
+    counts = np.bincount(head.regions, minlength=5)
+    assert len(head.regions) == len(head.geometry.faces) and (counts > 500).all()
+    assert head.boundary.any() and head.boundary.sum() < 0.1 * len(head.regions)
+    # The nose tip is in the front region, the crown in the forehead's, the ears at the sides.
+    for name, region in (
+        ("nose_tip", "front"),
+        ("right_ear_top", "right"),
+        ("left_ear_top", "left"),
+        ("lip_center", "front"),
+    ):
+        assert REGIONS[head.regions[head.landmarks[name].triangle]] == region, name
+
+
+def test_parts(head: facesdk.head.GenericHead) -> None:
+    expected = {"upper_lip", "lower_lip", "jaw"} | {
+        f"{p}_{s}"
+        for p in ("brow", "upper_eyelid", "lower_eyelid", "mouth_corner", "cheek", "nose_wing")
+        for s in ("right", "left")
+    }
+    assert set(head.parts) == expected
+    v = head.geometry.vertices
+    for name, idx in head.parts.items():
+        assert len(idx) > 10, name
+        if name.endswith("_left"):
+            assert (v[idx, 0] > 0).all(), name
+        if name.endswith("_right"):
+            assert (v[idx, 0] < 0).all(), name
+
+
+def test_control_mesh_carries_every_node(head: facesdk.head.GenericHead) -> None:
+    assert 150 <= len(head.control_vertices) <= 400
+    att = facesdk.attach(head.geometry.vertices, head.control_vertices, head.control_faces)
+    assert att.fallback_count == 0
+    size = np.ptp(head.geometry.vertices, axis=0).max()
+    back = facesdk.deform(att, head.control_vertices)
+    assert np.abs(back - head.geometry.vertices).max() < 1e-5 * size
+
+
+def test_generated_fast_and_deterministic() -> None:
+    t0 = time.perf_counter()
+    a = facesdk.head.mesh.build_head()
+    assert time.perf_counter() - t0 < 1.0
+    b = facesdk.head.mesh.build_head()
+    assert a.geometry.vertices.tobytes() == b.geometry.vertices.tobytes()
+    assert a.control_vertices.tobytes() == b.control_vertices.tobytes()
+
+
+def test_export_passes_the_validator(tmp_path: Path, head: facesdk.head.GenericHead) -> None:
+    path = facesdk.write_glb(tmp_path / "generic.glb", head_meshes(head, with_control_mesh=True))
+    report = validate(path)
+    assert report["issues"]["numErrors"] == 0, report["issues"]["messages"]
+    assert report["issues"]["numWarnings"] == 0, report["issues"]["messages"]
+    import pygltflib
+
+    gltf = pygltflib.GLTF2().load(str(path))
+    node = next(n for n in gltf.nodes if n.name == "head")
+    marks = node.extras["facesdk"]["landmarks"]
+    assert list(marks) == list(LANDMARKS)
+    np.testing.assert_allclose(marks["nose_tip"], head.landmarks["nose_tip"].position, atol=1e-6)
+
+
+@dataclass
+class _Cam:
+    rotation: np.ndarray
+    translation: np.ndarray
+    focal_px: float
+    width: int
+    height: int
+
+
+def test_a_front_render_is_found_as_a_face(head: facesdk.head.GenericHead) -> None:
+    """OpenCV's bundled Haar frontal-face cascade finds the head in a plain diffuse render."""
+    cam = _Cam(np.diag([1.0, -1.0, -1.0]), np.array([0.0, -0.02, 0.75]), 1400.0, 400, 500)
+    g = head.geometry
+    out = facesdk.render_mesh(
+        g.vertices, g.faces, cam, normals=g.normals, color=(0.86, 0.70, 0.60), specular=0.0
+    )
+    image = out.rgba.copy()
+    for name, eye in head.eyes.items():
+        colour = {
+            "sclera": (0.93, 0.92, 0.9),
+            "iris": (0.3, 0.2, 0.12),
+            "pupil": (0.02, 0.02, 0.02),
+        }[name.split("_")[1]]
+        e = facesdk.render_mesh(
+            eye.vertices, eye.faces, cam, normals=eye.normals, color=colour, specular=0.0
+        )
+        nearer = (e.triangle >= 0) & (e.depth < out.depth)
+        image[nearer] = e.rgba[nearer]
+    alpha = image[..., 3:4] / 255.0
+    grey = cv2.cvtColor(
+        (image[..., :3] * alpha + 255 * (1 - alpha)).astype(np.uint8), cv2.COLOR_RGB2GRAY
+    )
+    cascade = cv2.CascadeClassifier(cv2.data.haarcascades + "haarcascade_frontalface_default.xml")
+    faces = cascade.detectMultiScale(grey, scaleFactor=1.1, minNeighbors=3)
+    assert len(faces) >= 1
+    x, y, w, h = faces[0]
+    # Around the eyes and nose, where the face is.
+    u, v = (
+        200 + 1400 * head.landmarks["nose_tip"].position[0] / 0.75,
+        250 + 1400 * (0.02 - head.landmarks["nose_tip"].position[1]) / 0.75,
+    )
+    assert x < u < x + w and y < v < y + h
