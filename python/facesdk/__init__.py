@@ -8,7 +8,7 @@ from __future__ import annotations
 
 from . import errors
 from ._core import __version__
-from .adapt import GlobalFit, LocalFit, global_adaptation, local_adaptation
+from .adapt import GlobalFit, LocalFit, adapt, global_adaptation, local_adaptation
 from .errors import (
     AdaptationError,
     ExportError,
@@ -21,6 +21,7 @@ from .errors import (
 from .export import GltfMesh, MorphAnimation, glb_bytes, write_glb
 from .landmarks import LANDMARKS, VIEWS
 from .marks import Subject, View, coverage_table, import_csv, import_labelme, load_marks, save_marks
+from .model import FaceModel
 from .photos import PhotoInfo, load_photo, read_photo_info
 from .reconstruct import (
     PaperOptions,
@@ -38,6 +39,7 @@ __all__ = [
     "AdaptationError",
     "Attachment",
     "ExportError",
+    "FaceModel",
     "FaceSdkError",
     "GlobalFit",
     "GltfMesh",
@@ -55,6 +57,7 @@ __all__ = [
     "View",
     "ViewPose",
     "__version__",
+    "adapt",
     "attach",
     "coverage_table",
     "deform",

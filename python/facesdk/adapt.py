@@ -18,16 +18,19 @@ from __future__ import annotations
 
 from collections.abc import Mapping
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from . import _core
 from .errors import AdaptationError
+from .head import SurfaceMesh, generic_head
 from .landmarks import LANDMARK_INDEX, LANDMARKS
-from .rig import Attachment, deform
+from .model import FaceModel
+from .rig import Attachment, attach, deform
 
-__all__ = ["GlobalFit", "LocalFit", "global_adaptation", "local_adaptation"]
+__all__ = ["GlobalFit", "LocalFit", "adapt", "global_adaptation", "local_adaptation"]
 
 Array = NDArray[np.float64]
 _FIVE = ("right_ear_top", "left_ear_top", "right_eyebrow_inner", "left_eyebrow_inner", "lip_center")
@@ -215,7 +218,7 @@ def local_adaptation(
         w = attachment.weights[nodes[:, j]].astype(np.float64) * weights[:, j : j + 1]
         np.add.at(J, (np.repeat(np.arange(n), 3), tri.ravel()), w.ravel())
     Lap = _uniform_laplacian(faces, K)
-    A = J.T @ J + smoothness * (Lap.T @ Lap) + 1e-10 * np.eye(K)
+    A = J.T @ J + smoothness * (Lap.T @ Lap) + 1e-2 * np.eye(K)
     current = control.copy()
     iterations = 0
     for iterations in range(1, max_iterations + 1):  # noqa: B007
@@ -228,3 +231,107 @@ def local_adaptation(
     geometry = deform(attachment, current)
     at = np.einsum("lj,ljk->lk", weights, geometry[nodes].astype(np.float64))
     return LocalFit(current, geometry, at - goal, iterations)
+
+
+def _vertex_normals(
+    v: NDArray[np.float32], f: NDArray[np.uint32], seam: NDArray[np.uint32]
+) -> NDArray[np.float32]:
+    vv = v.astype(np.float64)
+    ff = f.astype(np.int64)
+    fn = np.cross(vv[ff[:, 1]] - vv[ff[:, 0]], vv[ff[:, 2]] - vv[ff[:, 0]])
+    acc = np.zeros_like(vv)
+    for k in range(3):
+        np.add.at(acc, ff[:, k], fn)
+    if len(seam):
+        both = acc[seam[:, 0]] + acc[seam[:, 1]]
+        acc[seam[:, 0]] = both
+        acc[seam[:, 1]] = both
+    out: NDArray[np.float32] = (acc / np.linalg.norm(acc, axis=1, keepdims=True)).astype(np.float32)
+    return out
+
+
+def adapt(reconstruction: Any, *, detail: str = "default", smoothness: float = 1e-3) -> FaceModel:
+    """The generic head adapted to a person's reconstructed feature points (§2.2–2.4).
+
+    1. Global adaptation (§2.2) of the whole head: skin, control mesh and eyes.
+    2. Attachment of the skin to the adapted control mesh (§2.3).
+    3. Local adaptation (§2.4): the control nodes move so the skin's landmarks land on
+       the reconstructed points (the pupils' skin points land just behind the
+       reconstructed pupils, as on the generic head); the eyeballs follow their sockets.
+
+    Parameters
+    ----------
+    reconstruction
+        A :class:`~facesdk.Reconstruction`, or a (14, 3) array of points in metres.
+    detail
+        Resolution of the generic head (``"default"`` or ``"high"``).
+
+    Returns
+    -------
+    FaceModel
+    """
+    points = np.asarray(getattr(reconstruction, "points", reconstruction), dtype=np.float64)
+    if points.shape != (len(LANDMARKS), 3) or not np.isfinite(points).all():
+        raise AdaptationError(
+            f"reconstruction: expected 14 finite points (14, 3), got {points.shape}"
+        )
+    head = generic_head(detail=detail)
+    generic_points = head.landmark_points().copy()
+    pupil_idx = {s: LANDMARK_INDEX[f"{s}_pupil"] for s in ("right", "left")}
+    for side, i in pupil_idx.items():
+        generic_points[i] = head.pupils[side]  # compare pupils with pupils
+    fit = global_adaptation(generic_points, points)
+    geometry = fit.apply(head.geometry.vertices).astype(np.float32)
+    control = fit.apply(head.control_vertices)
+    att = attach(geometry, control, head.control_faces)
+    nodes = np.array(
+        [head.geometry.faces[head.landmarks[n].triangle] for n in LANDMARKS], dtype=np.int64
+    )
+    weights = np.array([head.landmarks[n].weights for n in LANDMARKS], dtype=np.float64)
+    targets = points.copy()
+    for side, i in pupil_idx.items():
+        # The skin landmark sits behind the pupil by the generic head's offset, mapped.
+        offset = np.asarray(head.landmarks[f"{side}_pupil"].position) - np.asarray(
+            head.pupils[side]
+        )
+        targets[i] = points[i] + fit.linear @ offset
+    local = local_adaptation(att, control, nodes, weights, targets, smoothness=smoothness)
+    moved = local.geometry_vertices
+    eyes = {}
+    landmarks = {
+        n: np.einsum("j,jk->k", weights[i], moved[nodes[i]].astype(np.float64))
+        for i, n in enumerate(LANDMARKS)
+    }
+    for side, i in pupil_idx.items():
+        # Each eyeball keeps its size and turns with the head; it moves with its socket.
+        socket_shift = landmarks[f"{side}_pupil"] - targets[i]
+        pupil_new = points[i] + socket_shift
+        for part in ("sclera", "iris", "pupil"):
+            eye = head.eyes[f"{side}_{part}"]
+            v = (eye.vertices - np.asarray(head.pupils[side])) @ fit.rotation.T + pupil_new
+            eyes[f"{side}_{part}"] = SurfaceMesh(
+                v.astype(np.float32),
+                eye.faces,
+                (eye.normals @ fit.rotation.T).astype(np.float32),
+                eye.uvs,
+            )
+        landmarks[f"{side}_pupil"] = pupil_new
+    skin = SurfaceMesh(
+        moved,
+        head.geometry.faces,
+        _vertex_normals(moved, head.geometry.faces, head.seam),
+        head.geometry.uvs,
+    )
+    return FaceModel(
+        geometry=skin,
+        control_vertices=local.control_vertices.astype(np.float32),
+        control_faces=head.control_faces,
+        attachment=att,
+        landmarks=landmarks,
+        landmark_nodes=nodes,
+        landmark_weights=weights,
+        eyes=eyes,
+        regions=head.regions,
+        boundary=head.boundary,
+        parts=head.parts,
+    )

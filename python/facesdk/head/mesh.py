@@ -24,9 +24,8 @@ MM = 1e-3
 
 #: Polar angle of the last ring before the neck cut (the cut itself closes the mesh).
 THETA_MAX = np.radians(168.0)
-#: Eyeballs: radius (mm) and how far the cornea stands in front of the skin at the pupil.
+#: Eyeball radius (mm); the front of each eyeball is the anthropometric pupil point.
 EYE_RADIUS = 12.0
-CORNEA_PROUD = 1.5
 IRIS_ANGLE = np.radians(30.0)
 PUPIL_ANGLE = np.radians(11.0)
 
@@ -38,8 +37,14 @@ def _warp(s: Array, *, density: float) -> Array:
     return out
 
 
-def _grid(n_phi: int, n_theta: int) -> tuple[Array, Array, Array, Array]:
-    """Directions of a (n_theta, n_phi + 1) grid, its (φ, θ) and its UVs."""
+def _grid(
+    n_phi: int, n_theta: int, *, phi_extra: Array | None = None, theta_extra: Array | None = None
+) -> tuple[Array, Array, Array, Array]:
+    """Directions of a (rows, cols) grid, its (φ, θ) and its UVs.
+
+    ``phi_extra`` and ``theta_extra`` add columns and rows (radians) where a coarse
+    grid must follow small features (the control mesh's ears).
+    """
     su = np.linspace(-1.0, 1.0, n_phi + 1)
     phi = np.pi * _warp(su, density=3.0)
     # θ: the face band (brows to chin, θ ≈ 60°..130°) gets the most rows.
@@ -47,6 +52,12 @@ def _grid(n_phi: int, n_theta: int) -> tuple[Array, Array, Array, Array]:
     top = np.radians(3.0)
     mid, half = 0.5 * (top + THETA_MAX), 0.5 * (THETA_MAX - top)
     theta = mid + half * _warp(sv, density=2.2)
+    if phi_extra is not None:
+        phi = np.unique(np.concatenate([phi, phi_extra]))
+        su = np.linspace(-1.0, 1.0, len(phi))
+    if theta_extra is not None:
+        theta = np.unique(np.concatenate([theta, theta_extra]))
+        sv = np.linspace(-1.0, 1.0, len(theta))
     th, ph = np.meshgrid(theta, phi, indexing="ij")
     d = np.stack([np.sin(th) * np.sin(ph), np.cos(th), np.sin(th) * np.cos(ph)], axis=-1)
     uu, vv = np.meshgrid((su + 1) / 2, (sv + 1) / 2, indexing="xy")
@@ -99,6 +110,9 @@ class GenericHead:
         Named vertex groups of the geometry mesh.
     seam : (n, 2) uint32
         Pairs of geometry vertices at the same position on the UV seam.
+    pupils : dict[str, (3,) tuple]
+        The pupil of each eye (``right``, ``left``): the front of its eyeball. The
+        ``*_pupil`` landmarks are the skin points just behind them.
     """
 
     geometry: SurfaceMesh
@@ -110,6 +124,7 @@ class GenericHead:
     boundary: NDArray[np.bool_]
     parts: dict[str, NDArray[np.uint32]] = field(default_factory=dict)
     seam: NDArray[np.uint32] = field(default_factory=lambda: np.zeros((0, 2), np.uint32))
+    pupils: dict[str, tuple[float, float, float]] = field(default_factory=dict)
 
     def landmark_points(self) -> Array:
         """(14, 3) float64 landmark positions, in :data:`facesdk.LANDMARKS` order."""
@@ -121,10 +136,15 @@ REGIONS = ("front", "forehead", "chin", "right", "left")
 
 
 def _surface(
-    shape: HeadShape, n_phi: int, n_theta: int
+    shape: HeadShape,
+    n_phi: int,
+    n_theta: int,
+    *,
+    phi_extra: Array | None = None,
+    theta_extra: Array | None = None,
 ) -> tuple[Array, NDArray[np.int64], Array, NDArray[np.int64]]:
     """Vertices (mm), faces, UVs and the seam of a sampled surface with its two caps."""
-    d, _, _, uv = _grid(n_phi, n_theta)
+    d, _, _, uv = _grid(n_phi, n_theta, phi_extra=phi_extra, theta_extra=theta_extra)
     rows, cols = d.shape[:2]
     p = shape.points(d.reshape(-1, 3)).reshape(rows, cols, 3)
     verts = [p.reshape(-1, 3)]
@@ -312,13 +332,23 @@ def build_head(*, detail: str = "default") -> GenericHead:
         t, w, pt = _closest_on_mesh(v, f, target)
         landmarks[name] = Landmark(name, t, w, tuple(float(c) * MM for c in pt))  # type: ignore[arg-type]
     eyes: dict[str, SurfaceMesh] = {}
+    pupils: dict[str, tuple[float, float, float]] = {}
     for side, sx in (("right", -1.0), ("left", 1.0)):
         pupil = np.array(shape.landmark_targets[shape.landmark_names.index(f"{side}_pupil")])
-        centre = pupil + np.array([0.0, 0.0, CORNEA_PROUD - EYE_RADIUS])
+        centre = pupil + np.array([0.0, 0.0, -EYE_RADIUS])
         del sx
         eyes.update(_eye(centre, side))
+        pupils[side] = (float(pupil[0]) * MM, float(pupil[1]) * MM, float(pupil[2]) * MM)
     regions, boundary = _regions(v, f)
-    cv, cf, _, _ = _surface(shape, 22, 14)
+    cv, cf, _, cseam = _surface(shape, 22, 14)
+    # The control mesh needs no UVs: weld its seam, so its node normals see both sides.
+    remap = np.arange(len(cv))
+    remap[cseam[:, 1]] = cseam[:, 0]
+    keep = np.setdiff1d(np.arange(len(cv)), cseam[:, 1])
+    new_index = np.full(len(cv), -1)
+    new_index[keep] = np.arange(len(keep))
+    cf = new_index[remap[cf]]
+    cv = cv[keep]
     # The control mesh sits a hair outside the skin so every node reaches it from below.
     control = CENTRE + (cv - CENTRE) * 1.002
     return GenericHead(
@@ -336,4 +366,5 @@ def build_head(*, detail: str = "default") -> GenericHead:
         boundary=boundary,
         parts=_parts(v),
         seam=seam.astype(np.uint32),
+        pupils=pupils,
     )

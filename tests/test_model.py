@@ -1,0 +1,60 @@
+"""facesdk.adapt: the generic head adapted to reconstructions of synthetic people."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import facesdk
+from facesdk import LANDMARKS, AdaptationError
+from facesdk.head import generic_head
+from facesdk.synthetic import synthetic_subject
+
+
+def _normals(v: np.ndarray, f: np.ndarray) -> np.ndarray:
+    v = v.astype(np.float64)
+    return np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]])
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_landmarks_land_on_the_reconstruction(seed: int) -> None:
+    s = synthetic_subject(seed)
+    rec = facesdk.reconstruct(s.marks)
+    model = facesdk.adapt(rec)
+    err = model.landmark_points() - rec.points
+    assert np.sqrt(np.mean(np.sum(err**2, axis=1))) < 0.5e-3
+    assert model.attachment.fallback_count == 0
+    # No triangle turns inside out, outside the ears (whose shell stands up to 3 cm off
+    # the coarse control mesh; see the README's limits).
+    g0 = generic_head().geometry
+    f = g0.faces.astype(np.int64)
+    flipped = (
+        np.einsum("ij,ij->i", _normals(g0.vertices, f), _normals(model.geometry.vertices, f)) <= 0
+    )
+    away_from_ears = np.abs(g0.vertices[f].mean(axis=1)[:, 0]) < 0.06
+    assert not flipped[away_from_ears].any()
+    assert flipped.mean() < 0.005
+    # The eyeballs sit on the reconstructed pupils.
+    for side in ("right", "left"):
+        cap = model.eyes[f"{side}_pupil"].vertices.mean(axis=0)  # the small pupil disc
+        assert np.linalg.norm(cap - rec.point(f"{side}_pupil")) < 1e-3
+
+
+def test_model_round_trips_through_trimesh_and_the_rig() -> None:
+    model = facesdk.adapt(facesdk.reconstruct(synthetic_subject(1).marks))
+    mesh = model.to_trimesh()
+    assert len(mesh.vertices) == model.geometry.n_vertices
+    np.testing.assert_allclose(mesh.visual.uv, model.geometry.uvs)
+    # Moving the control mesh moves the skin; unmoved, it stays put.
+    back = facesdk.deform(model.attachment, model.control_vertices)
+    size = np.ptp(model.geometry.vertices, axis=0).max()
+    assert np.abs(back - model.geometry.vertices).max() < 1e-4 * size
+    assert model.region_names() == ("front", "forehead", "chin", "right", "left")
+    assert set(model.landmarks) == set(LANDMARKS)
+
+
+def test_bad_points_are_adaptation_errors() -> None:
+    with pytest.raises(AdaptationError, match=r"\(14, 3\)"):
+        facesdk.adapt(np.zeros((5, 3)))
+    with pytest.raises(AdaptationError):
+        facesdk.adapt(np.zeros((14, 3)))
