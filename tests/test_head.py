@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import time
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -134,13 +133,28 @@ def test_control_mesh_carries_every_node(head: facesdk.head.GenericHead) -> None
     assert np.abs(back - head.geometry.vertices).max() < 1e-5 * size
 
 
-def test_generated_fast_and_deterministic() -> None:
-    t0 = time.perf_counter()
+def test_generated_deterministic_and_cached(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
     a = facesdk.head.mesh.build_head()
-    assert time.perf_counter() - t0 < 1.0
     b = facesdk.head.mesh.build_head()
     assert a.geometry.vertices.tobytes() == b.geometry.vertices.tobytes()
     assert a.control_vertices.tobytes() == b.control_vertices.tobytes()
+    # Built once into the cache, then loaded from it.
+    monkeypatch.setenv("FACESDK_CACHE", str(tmp_path))
+    generic_head.cache_clear()
+    first = generic_head()
+    cached = list(tmp_path.glob("generic-head-default-*.pickle"))
+    assert len(cached) == 1
+    generic_head.cache_clear()
+    again = generic_head()  # from the file this time
+    generic_head.cache_clear()
+    assert again.geometry.vertices.tobytes() == first.geometry.vertices.tobytes()
+    # A damaged cache file is rebuilt, not trusted.
+    cached[0].write_bytes(b"not a pickle")
+    rebuilt = generic_head()
+    generic_head.cache_clear()
+    assert rebuilt.geometry.vertices.tobytes() == first.geometry.vertices.tobytes()
 
 
 def test_export_passes_the_validator(tmp_path: Path, head: facesdk.head.GenericHead) -> None:

@@ -16,6 +16,29 @@ def _normals(v: np.ndarray, f: np.ndarray) -> np.ndarray:
     return np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]])
 
 
+def _flips(model: facesdk.FaceModel) -> int:
+    """Skin triangles whose normal turned against the generic head's."""
+    g0 = generic_head().geometry
+    f = g0.faces.astype(np.int64)
+    return int(
+        (
+            np.einsum("ij,ij->i", _normals(g0.vertices, f), _normals(model.geometry.vertices, f))
+            <= 0
+        ).sum()
+    )
+
+
+@pytest.mark.slow
+def test_thirty_people_fold_almost_nothing() -> None:
+    """Over 30 people a handful of triangles in skin creases may fold (README: limits)."""
+    flips = [
+        _flips(facesdk.adapt(facesdk.reconstruct(synthetic_subject(seed).marks)))
+        for seed in range(30)
+    ]
+    assert sum(f == 0 for f in flips) >= 25
+    assert max(flips) <= 8
+
+
 @pytest.mark.parametrize("seed", range(4))
 def test_landmarks_land_on_the_reconstruction(seed: int) -> None:
     s = synthetic_subject(seed)

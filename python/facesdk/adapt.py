@@ -218,7 +218,7 @@ def local_adaptation(
         w = attachment.weights[nodes[:, j]].astype(np.float64) * weights[:, j : j + 1]
         np.add.at(J, (np.repeat(np.arange(n), 3), tri.ravel()), w.ravel())
     Lap = _uniform_laplacian(faces, K)
-    A = J.T @ J + smoothness * (Lap.T @ Lap) + 1e-2 * np.eye(K)
+    A = J.T @ J + smoothness * (Lap.T @ Lap) + 1e-4 * np.eye(K)
     current = control.copy()
     iterations = 0
     for iterations in range(1, max_iterations + 1):  # noqa: B007

@@ -14,10 +14,16 @@ landmarks in the head node's extras (``{"facesdk": {"landmarks": {name: [x, y, z
 
 from __future__ import annotations
 
+import contextlib
+import hashlib
+import os
+import pickle
 from functools import lru_cache
+from pathlib import Path
 
 import numpy as np
 
+from .._io import write_bytes_atomic
 from ..export import GltfMesh
 from ..landmarks import LANDMARKS
 from .mesh import REGIONS, GenericHead, Landmark, SurfaceMesh, build_head
@@ -32,16 +38,44 @@ _EYE_COLOURS = {
 SKIN = (0.86, 0.70, 0.60, 1.0)
 
 
+def _cache_path(detail: str) -> Path:
+    """Where a built head is kept: keyed by the generator's own source, so any change to
+    the generator builds it anew."""
+    digest = hashlib.sha256()
+    for module in ("shape.py", "mesh.py"):
+        digest.update((Path(__file__).parent / module).read_bytes())
+    digest.update((Path(__file__).parent.parent / "anthropometry.py").read_bytes())
+    root = Path(
+        os.environ.get(
+            "FACESDK_CACHE",
+            Path(os.environ.get("XDG_CACHE_HOME", Path.home() / ".cache")) / "facesdk",
+        )
+    )
+    return root / f"generic-head-{detail}-{digest.hexdigest()[:16]}.pickle"
+
+
 @lru_cache(maxsize=2)
 def generic_head(*, detail: str = "default") -> GenericHead:
     """The generic head; ``detail`` is ``"default"`` (about 20k vertices) or ``"high"``.
 
-    Built on first use and kept for the process (the result is shared: do not modify
-    its arrays).
+    Built on first use (under a second) and kept on disk (``$FACESDK_CACHE``, else
+    ``~/.cache/facesdk``) and for the process; later loads take milliseconds. The result
+    is shared: do not modify its arrays.
     """
     if detail not in ("default", "high"):
         raise ValueError(f"detail must be 'default' or 'high', got {detail!r}")
-    return build_head(detail=detail)
+    path = _cache_path(detail)
+    try:
+        with path.open("rb") as handle:
+            head = pickle.load(handle)
+        if isinstance(head, GenericHead):
+            return head
+    except (OSError, pickle.UnpicklingError, EOFError, AttributeError, ImportError):
+        pass
+    head = build_head(detail=detail)
+    with contextlib.suppress(OSError):
+        write_bytes_atomic(path, pickle.dumps(head, protocol=pickle.HIGHEST_PROTOCOL))
+    return head
 
 
 def head_meshes(head: GenericHead, *, with_control_mesh: bool = False) -> list[GltfMesh]:

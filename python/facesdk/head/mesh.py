@@ -6,7 +6,8 @@ crown down to the neck cut), denser toward the face, closed by a fan at the crow
 flat disc at the neck. The UV layout is the grid itself: u runs with φ (the seam at the
 back of the head, φ = ±π), v with θ (crown at the top of the image), both warped the
 same way as the sampling, so the face gets most texels. The control mesh samples the
-same surface on a coarse grid with the same warps.
+same surface on a coarse grid with the same warps, refined (each selected triangle split
+in four, its neighbours in two) where the skin stands far off it.
 """
 
 from __future__ import annotations
@@ -17,6 +18,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..landmarks import LANDMARKS
+from ..rig import attach
 from .shape import CENTRE, NECK_CUT_Y, HeadShape
 
 Array = NDArray[np.float64]
@@ -269,6 +271,57 @@ def _eye(centre: Array, side: str) -> dict[str, SurfaceMesh]:
     return out
 
 
+def _refine(
+    shape: HeadShape, cv: Array, cf: NDArray[np.int64], selected: NDArray[np.bool_]
+) -> tuple[Array, NDArray[np.int64]]:
+    """Split the selected control triangles 1→4, new nodes on the surface; neighbours
+    with one split edge are halved (1→2) so the mesh stays conforming."""
+    edge_mid: dict[tuple[int, int], int] = {}
+    verts = list(cv)
+
+    def mid(a: int, b: int) -> int:
+        key = (min(a, b), max(a, b))
+        if key not in edge_mid:
+            m = 0.5 * (verts[a] + verts[b])
+            d = (m - CENTRE) / np.linalg.norm(m - CENTRE)
+            verts.append(shape.points(d[None])[0])
+            edge_mid[key] = len(verts) - 1
+        return edge_mid[key]
+
+    split = selected.copy()
+    # Closure: a triangle with two or three split edges is split whole.
+    while True:
+        edges = {
+            tuple(sorted((int(t[i]), int(t[(i + 1) % 3])))) for t in cf[split] for i in range(3)
+        }
+        count = np.array(
+            [
+                sum(tuple(sorted((int(t[i]), int(t[(i + 1) % 3])))) in edges for i in range(3))
+                for t in cf
+            ]
+        )
+        grow = ~split & (count >= 2)
+        if not grow.any():
+            break
+        split |= grow
+    out = []
+    for t, whole in zip(cf, split, strict=True):
+        a, b, c = (int(x) for x in t)
+        if whole:
+            ab, bc, ca = mid(a, b), mid(b, c), mid(c, a)
+            out += [[a, ab, ca], [ab, b, bc], [ca, bc, c], [ab, bc, ca]]
+            continue
+        cut = [i for i in range(3) if tuple(sorted((int(t[i]), int(t[(i + 1) % 3])))) in edges]
+        if not cut:
+            out.append([a, b, c])
+            continue
+        i = cut[0]
+        p, q, r = int(t[i]), int(t[(i + 1) % 3]), int(t[(i + 2) % 3])
+        m = mid(p, q)
+        out += [[p, m, r], [m, q, r]]
+    return np.array(verts), np.array(out, dtype=np.int64)
+
+
 def _regions(v: Array, f: NDArray[np.int64]) -> tuple[NDArray[np.uint8], NDArray[np.bool_]]:
     cen = v[f].mean(axis=1)
     d = cen - CENTRE
@@ -340,7 +393,7 @@ def build_head(*, detail: str = "default") -> GenericHead:
         eyes.update(_eye(centre, side))
         pupils[side] = (float(pupil[0]) * MM, float(pupil[1]) * MM, float(pupil[2]) * MM)
     regions, boundary = _regions(v, f)
-    cv, cf, _, cseam = _surface(shape, 22, 14)
+    cv, cf, _, cseam = _surface(shape, 20, 12)
     # The control mesh needs no UVs: weld its seam, so its node normals see both sides.
     remap = np.arange(len(cv))
     remap[cseam[:, 1]] = cseam[:, 0]
@@ -349,6 +402,12 @@ def build_head(*, detail: str = "default") -> GenericHead:
     new_index[keep] = np.arange(len(keep))
     cf = new_index[remap[cf]]
     cv = cv[keep]
+    # Denser where the skin stands far off the coarse control surface (the ears, the
+    # nose, the lips): split the control triangles that carry nodes more than 8 mm off.
+    att = attach(v * MM, (CENTRE + (cv - CENTRE) * 1.002) * MM, cf)
+    selected = np.zeros(len(cf), bool)
+    selected[np.unique(att.triangle[np.abs(att.distance) > 8.0 * MM])] = True
+    cv, cf = _refine(shape, cv, cf, selected)
     # The control mesh sits a hair outside the skin so every node reaches it from below.
     control = CENTRE + (cv - CENTRE) * 1.002
     return GenericHead(
