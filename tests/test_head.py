@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
 from pathlib import Path
 
 import cv2
@@ -171,18 +170,9 @@ def test_export_passes_the_validator(tmp_path: Path, head: facesdk.head.GenericH
     np.testing.assert_allclose(marks["nose_tip"], head.landmarks["nose_tip"].position, atol=1e-6)
 
 
-@dataclass
-class _Cam:
-    rotation: np.ndarray
-    translation: np.ndarray
-    focal_px: float
-    width: int
-    height: int
-
-
 def test_a_front_render_is_found_as_a_face(head: facesdk.head.GenericHead) -> None:
     """OpenCV's bundled Haar frontal-face cascade finds the head in a plain diffuse render."""
-    cam = _Cam(np.diag([1.0, -1.0, -1.0]), np.array([0.0, -0.02, 0.75]), 1400.0, 400, 500)
+    cam = facesdk.Camera(np.diag([1.0, -1.0, -1.0]), np.array([0.0, -0.02, 0.75]), 1400.0, 400, 500)
     g = head.geometry
     out = facesdk.render_mesh(
         g.vertices, g.faces, cam, normals=g.normals, color=(0.86, 0.70, 0.60), specular=0.0

@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
 import pytest
 import trimesh
@@ -11,17 +9,15 @@ import trimesh
 import facesdk
 from facesdk import ExportError
 
-
-@dataclass
-class Cam:
-    rotation: np.ndarray
-    translation: np.ndarray
-    focal_px: float
-    width: int
-    height: int
+FRONT = facesdk.Camera(np.diag([1.0, -1.0, -1.0]), np.array([0.0, 0.0, 0.6]), 500.0, 320, 240)
 
 
-FRONT = Cam(np.diag([1.0, -1.0, -1.0]), np.array([0.0, 0.0, 0.6]), 500.0, 320, 240)
+def test_look_at_builds_the_front_camera() -> None:
+    cam = facesdk.Camera.look_at([0, 0, 0.6], [0, 0, 0], focal_px=500, width=320, height=240)
+    np.testing.assert_allclose(cam.rotation, FRONT.rotation, atol=1e-12)
+    np.testing.assert_allclose(cam.translation, FRONT.translation, atol=1e-12)
+    with pytest.raises(ExportError, match="vertical"):
+        facesdk.Camera.look_at([0, 1, 0], [0, 0, 0], focal_px=500, width=320, height=240)
 
 
 def test_sphere_silhouette_and_visibility() -> None:

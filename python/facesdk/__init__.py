@@ -30,7 +30,7 @@ from .reconstruct import (
     load_reconstruction,
     reconstruct,
 )
-from .render import Rendering, render_mesh
+from .render import Camera, Rendering, render_mesh
 from .rig import Attachment, attach, deform
 
 __all__ = [
@@ -38,6 +38,7 @@ __all__ = [
     "VIEWS",
     "AdaptationError",
     "Attachment",
+    "Camera",
     "ExportError",
     "FaceModel",
     "FaceSdkError",

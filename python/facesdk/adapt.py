@@ -26,6 +26,7 @@ from numpy.typing import ArrayLike, NDArray
 from . import _core
 from .errors import AdaptationError
 from .head import SurfaceMesh, generic_head
+from .head.mesh import vertex_normals
 from .landmarks import LANDMARK_INDEX, LANDMARKS
 from .model import FaceModel
 from .rig import Attachment, attach, deform
@@ -233,23 +234,6 @@ def local_adaptation(
     return LocalFit(current, geometry, at - goal, iterations)
 
 
-def _vertex_normals(
-    v: NDArray[np.float32], f: NDArray[np.uint32], seam: NDArray[np.uint32]
-) -> NDArray[np.float32]:
-    vv = v.astype(np.float64)
-    ff = f.astype(np.int64)
-    fn = np.cross(vv[ff[:, 1]] - vv[ff[:, 0]], vv[ff[:, 2]] - vv[ff[:, 0]])
-    acc = np.zeros_like(vv)
-    for k in range(3):
-        np.add.at(acc, ff[:, k], fn)
-    if len(seam):
-        both = acc[seam[:, 0]] + acc[seam[:, 1]]
-        acc[seam[:, 0]] = both
-        acc[seam[:, 1]] = both
-    out: NDArray[np.float32] = (acc / np.linalg.norm(acc, axis=1, keepdims=True)).astype(np.float32)
-    return out
-
-
 def adapt(reconstruction: Any, *, detail: str = "default", smoothness: float = 1e-3) -> FaceModel:
     """The generic head adapted to a person's reconstructed feature points (§2.2–2.4).
 
@@ -319,7 +303,7 @@ def adapt(reconstruction: Any, *, detail: str = "default", smoothness: float = 1
     skin = SurfaceMesh(
         moved,
         head.geometry.faces,
-        _vertex_normals(moved, head.geometry.faces, head.seam),
+        vertex_normals(moved, head.geometry.faces, head.seam).astype(np.float32),
         head.geometry.uvs,
     )
     return FaceModel(

@@ -19,7 +19,7 @@ from numpy.typing import ArrayLike, NDArray
 from . import _core
 from .errors import ExportError
 
-__all__ = ["CameraLike", "Rendering", "render_mesh"]
+__all__ = ["Camera", "CameraLike", "Rendering", "render_mesh"]
 
 
 class CameraLike(Protocol):
@@ -35,6 +35,40 @@ class CameraLike(Protocol):
     def width(self) -> int: ...
     @property
     def height(self) -> int: ...
+
+
+@dataclass(frozen=True)
+class Camera:
+    """A pinhole camera in the reconstruction's conventions (``X_cam = R X + t``)."""
+
+    rotation: NDArray[np.float64]
+    translation: NDArray[np.float64]
+    focal_px: float
+    width: int
+    height: int
+
+    @classmethod
+    def look_at(
+        cls,
+        eye: Sequence[float],
+        target: Sequence[float],
+        *,
+        focal_px: float,
+        width: int,
+        height: int,
+    ) -> Camera:
+        """A camera at ``eye`` looking at ``target``, the head frame's +Y up in the image."""
+        e, t = np.asarray(eye, dtype=np.float64), np.asarray(target, dtype=np.float64)
+        z = t - e
+        z /= np.linalg.norm(z)
+        x = np.cross([0.0, -1.0, 0.0], z)
+        if np.linalg.norm(x) < 1e-9:
+            raise ExportError(
+                "look_at: the view direction is vertical; the image's up is undefined"
+            )
+        x /= np.linalg.norm(x)
+        rotation = np.stack([x, np.cross(z, x), z])
+        return cls(rotation, -rotation @ e, float(focal_px), int(width), int(height))
 
 
 @dataclass(frozen=True)

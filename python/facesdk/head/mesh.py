@@ -181,7 +181,12 @@ def _surface(
     )
 
 
-def _normals(v: Array, f: NDArray[np.int64], seam: NDArray[np.int64]) -> Array:
+def vertex_normals(
+    v: NDArray[np.floating], f: NDArray[np.integer], seam: NDArray[np.integer]
+) -> Array:
+    """Unit vertex normals (area-weighted face normals), equal on both sides of the seam."""
+    v = np.asarray(v, dtype=np.float64)
+    f = np.asarray(f, dtype=np.int64)
     fn = np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]])
     acc = np.zeros_like(v)
     for k in range(3):
@@ -375,7 +380,7 @@ def build_head(*, detail: str = "default") -> GenericHead:
     n_phi, n_theta = {"default": (180, 110), "high": (420, 230)}[detail]
     shape = HeadShape()
     v, f, uv, seam = _surface(shape, n_phi, n_theta)
-    normals = _normals(v, f, seam)
+    normals = vertex_normals(v, f, seam)
     landmarks = {}
     for name in LANDMARKS:
         target = np.array(shape.landmark_targets[shape.landmark_names.index(name)])
