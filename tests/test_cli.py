@@ -181,8 +181,12 @@ def test_import_csv_and_labelme(tmp_path: Path, marks_doc: dict[str, Any]) -> No
 def test_demo_runs_the_sample_subject(tmp_path: Path) -> None:
     out = run("demo", "-o", tmp_path / "demo")
     assert out.returncode == 0, out.stderr
-    for name in ("marks.json", "reconstruction.json", "truth.json"):
+    for name in ("marks.json", "reconstruction.json", "truth.json", "face.glb"):
         assert (tmp_path / "demo" / name).is_file()
+    from .test_export import validate
+
+    report = validate(tmp_path / "demo" / "face.glb")
+    assert report["issues"]["numErrors"] == 0 and report["issues"]["numWarnings"] == 0
     assert len(list((tmp_path / "demo" / "overlays").glob("*.png"))) == 5
     error_mm = float(out.stdout.split("known head: ")[1].split(" mm")[0])
     assert error_mm < 1.5

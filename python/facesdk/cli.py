@@ -130,6 +130,7 @@ def _cmd_demo(args: argparse.Namespace) -> int:
     print(f"  {result.marks_path}")
     print(f"  {result.reconstruction_path}: rms {rec.rms_px:.2f} px, {rec.iterations} iterations")
     print(f"  {result.out_dir / 'overlays'}: {len(result.overlays)} overlay pictures")
+    print(f"  {result.face_path}: the generic head adapted to the reconstruction")
     print(f"  3-D error against the known head: {result.error_mm:.2f} mm RMS over 14 points")
     return EXIT_OK
 

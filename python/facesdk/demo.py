@@ -15,6 +15,8 @@ from pathlib import Path
 import numpy as np
 
 from ._io import write_json_atomic
+from .adapt import adapt
+from .export import write_glb
 from .marks import load_marks
 from .overlay import write_overlays
 from .reconstruct import Reconstruction, reconstruct
@@ -34,6 +36,7 @@ class DemoResult:
     reconstruction: Reconstruction
     subject: SyntheticSubject
     error_mm: float
+    face_path: Path
 
 
 def _aligned_error(estimate: np.ndarray, truth: np.ndarray) -> float:
@@ -52,7 +55,8 @@ def run_demo(
     """Make the sample subject, reconstruct it and write everything into ``out_dir``.
 
     Writes ``marks.json``, ``reconstruction.json``, ``truth.json`` (the known points and
-    cameras) and ``overlays/NN_view.png``.
+    cameras), ``overlays/NN_view.png`` and ``face.glb`` (the generic head adapted to the
+    reconstruction; untextured until the texture step lands).
     """
     folder = Path(out_dir)
     sample = synthetic_subject(seed, noise_px=noise_px)
@@ -76,5 +80,7 @@ def run_demo(
         },
     )
     overlays = write_overlays(subject, result, folder / "overlays", max_size=1600)
+    model = adapt(result)
+    face_path = write_glb(folder / "face.glb", model.gltf_meshes())
     error = _aligned_error(result.points, sample.points) * 1000.0
-    return DemoResult(folder, marks_path, rec_path, overlays, result, sample, error)
+    return DemoResult(folder, marks_path, rec_path, overlays, result, sample, error, face_path)

@@ -9,7 +9,8 @@ import numpy as np
 import trimesh
 from numpy.typing import NDArray
 
-from .head import REGIONS, SurfaceMesh
+from .export import GltfMesh
+from .head import EYE_COLOURS, REGIONS, SKIN, SurfaceMesh
 from .landmarks import LANDMARKS
 from .rig import Attachment
 
@@ -59,6 +60,34 @@ class FaceModel:
     def region_names(self) -> tuple[str, ...]:
         """The names behind :attr:`regions`."""
         return REGIONS
+
+    def gltf_meshes(self) -> list[GltfMesh]:
+        """The model's meshes for :func:`facesdk.write_glb`: skin (landmarks in its node's
+        extras) and the six eye parts."""
+        landmarks = {n: [round(float(c), 7) for c in self.landmarks[n]] for n in LANDMARKS}
+        g = self.geometry
+        meshes = [
+            GltfMesh(
+                "head",
+                g.vertices,
+                g.faces,
+                normals=g.normals,
+                uvs=g.uvs,
+                color=SKIN,
+                extras={"facesdk": {"landmarks": landmarks, "regions": list(REGIONS)}},
+            )
+        ]
+        for name, eye in self.eyes.items():
+            meshes.append(
+                GltfMesh(
+                    name,
+                    eye.vertices,
+                    eye.faces,
+                    normals=eye.normals,
+                    color=EYE_COLOURS[name.split("_")[1]],
+                )
+            )
+        return meshes
 
     def to_trimesh(self) -> Any:
         """The skin as a ``trimesh.Trimesh`` (UVs as its texture visuals)."""

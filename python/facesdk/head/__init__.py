@@ -28,13 +28,23 @@ from ..export import GltfMesh
 from ..landmarks import LANDMARKS
 from .mesh import REGIONS, GenericHead, Landmark, SurfaceMesh, build_head
 
-__all__ = ["REGIONS", "GenericHead", "Landmark", "SurfaceMesh", "generic_head", "head_meshes"]
+__all__ = [
+    "EYE_COLOURS",
+    "REGIONS",
+    "SKIN",
+    "GenericHead",
+    "Landmark",
+    "SurfaceMesh",
+    "generic_head",
+    "head_meshes",
+]
 
-_EYE_COLOURS = {
+EYE_COLOURS = {
     "sclera": (0.93, 0.92, 0.90, 1.0),
     "iris": (0.30, 0.20, 0.12, 1.0),
     "pupil": (0.02, 0.02, 0.02, 1.0),
 }
+#: Colours of the untextured skin and eye parts (linear RGBA).
 SKIN = (0.86, 0.70, 0.60, 1.0)
 
 
@@ -100,7 +110,7 @@ def head_meshes(head: GenericHead, *, with_control_mesh: bool = False) -> list[G
                 eye.vertices,
                 eye.faces,
                 normals=eye.normals,
-                color=_EYE_COLOURS[name.split("_")[1]],
+                color=EYE_COLOURS[name.split("_")[1]],
             )
         )
     if with_control_mesh:
