@@ -10,7 +10,7 @@ import trimesh
 from numpy.typing import NDArray
 
 from .export import GltfMesh
-from .head import EYE_COLOURS, REGIONS, SKIN, SurfaceMesh
+from .head import REGIONS, SurfaceMesh, skin_and_eye_meshes
 from .landmarks import LANDMARKS
 from .rig import Attachment
 
@@ -64,30 +64,7 @@ class FaceModel:
     def gltf_meshes(self) -> list[GltfMesh]:
         """The model's meshes for :func:`facesdk.write_glb`: skin (landmarks in its node's
         extras) and the six eye parts."""
-        landmarks = {n: [round(float(c), 7) for c in self.landmarks[n]] for n in LANDMARKS}
-        g = self.geometry
-        meshes = [
-            GltfMesh(
-                "head",
-                g.vertices,
-                g.faces,
-                normals=g.normals,
-                uvs=g.uvs,
-                color=SKIN,
-                extras={"facesdk": {"landmarks": landmarks, "regions": list(REGIONS)}},
-            )
-        ]
-        for name, eye in self.eyes.items():
-            meshes.append(
-                GltfMesh(
-                    name,
-                    eye.vertices,
-                    eye.faces,
-                    normals=eye.normals,
-                    color=EYE_COLOURS[name.split("_")[1]],
-                )
-            )
-        return meshes
+        return skin_and_eye_meshes(self.geometry, self.eyes, self.landmarks)
 
     def to_trimesh(self) -> Any:
         """The skin as a ``trimesh.Trimesh`` (UVs as its texture visuals)."""

@@ -22,6 +22,7 @@ from functools import lru_cache
 from pathlib import Path
 
 import numpy as np
+from numpy.typing import NDArray
 
 from .._io import write_bytes_atomic
 from ..export import GltfMesh
@@ -37,6 +38,7 @@ __all__ = [
     "SurfaceMesh",
     "generic_head",
     "head_meshes",
+    "skin_and_eye_meshes",
 ]
 
 EYE_COLOURS = {
@@ -88,22 +90,26 @@ def generic_head(*, detail: str = "default") -> GenericHead:
     return head
 
 
-def head_meshes(head: GenericHead, *, with_control_mesh: bool = False) -> list[GltfMesh]:
-    """Meshes of the head for GLB export: skin, six eye parts, optionally the control mesh."""
-    g = head.geometry
-    landmarks = {n: [round(c, 7) for c in head.landmarks[n].position] for n in LANDMARKS}
+def skin_and_eye_meshes(
+    geometry: SurfaceMesh,
+    eyes: dict[str, SurfaceMesh],
+    landmarks: dict[str, tuple[float, float, float]] | dict[str, NDArray[np.float64]],
+) -> list[GltfMesh]:
+    """The skin (landmarks and region names in its node's extras) and the eye parts, as
+    meshes for :func:`facesdk.write_glb`; shared by the generic head and a FaceModel."""
+    marks = {n: [round(float(c), 7) for c in landmarks[n]] for n in LANDMARKS}
     meshes = [
         GltfMesh(
             "head",
-            g.vertices,
-            g.faces,
-            normals=g.normals,
-            uvs=g.uvs,
+            geometry.vertices,
+            geometry.faces,
+            normals=geometry.normals,
+            uvs=geometry.uvs,
             color=SKIN,
-            extras={"facesdk": {"landmarks": landmarks, "regions": list(REGIONS)}},
+            extras={"facesdk": {"landmarks": marks, "regions": list(REGIONS)}},
         )
     ]
-    for name, eye in head.eyes.items():
+    for name, eye in eyes.items():
         meshes.append(
             GltfMesh(
                 name,
@@ -113,6 +119,13 @@ def head_meshes(head: GenericHead, *, with_control_mesh: bool = False) -> list[G
                 color=EYE_COLOURS[name.split("_")[1]],
             )
         )
+    return meshes
+
+
+def head_meshes(head: GenericHead, *, with_control_mesh: bool = False) -> list[GltfMesh]:
+    """Meshes of the head for GLB export: skin, six eye parts, optionally the control mesh."""
+    landmarks = {n: head.landmarks[n].position for n in LANDMARKS}
+    meshes = skin_and_eye_meshes(head.geometry, head.eyes, landmarks)
     if with_control_mesh:
         meshes.append(
             GltfMesh(
