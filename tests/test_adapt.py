@@ -164,4 +164,4 @@ def test_local_adaptation_rejects_bad_input() -> None:
     with pytest.raises(AdaptationError, match="control_vertices"):
         facesdk.local_adaptation(att, control[:-1], nodes, w, np.zeros((2, 3)))
     with pytest.raises(AdaptationError, match="smoothness"):
-        facesdk.local_adaptation(att, control, nodes, w, np.zeros((2, 3)), smoothness=0)
+        facesdk.local_adaptation(att, control, nodes, w, np.zeros((2, 3)), smoothness=-1.0)

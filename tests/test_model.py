@@ -29,14 +29,12 @@ def _flips(model: facesdk.FaceModel) -> int:
 
 
 @pytest.mark.slow
-def test_thirty_people_fold_almost_nothing() -> None:
-    """Over 30 people a handful of triangles in skin creases may fold (README: limits)."""
-    flips = [
-        _flips(facesdk.adapt(facesdk.reconstruct(synthetic_subject(seed).marks)))
-        for seed in range(30)
+def test_a_hundred_people_fold_nothing() -> None:
+    models = [
+        facesdk.adapt(facesdk.reconstruct(synthetic_subject(seed).marks)) for seed in range(100)
     ]
-    assert sum(f == 0 for f in flips) >= 25
-    assert max(flips) <= 8
+    assert [_flips(m) for m in models] == [0] * 100
+    assert [m.attachment.fallback_count for m in models] == [0] * 100
 
 
 @pytest.mark.parametrize("seed", range(4))
@@ -47,16 +45,8 @@ def test_landmarks_land_on_the_reconstruction(seed: int) -> None:
     err = model.landmark_points() - rec.points
     assert np.sqrt(np.mean(np.sum(err**2, axis=1))) < 0.5e-3
     assert model.attachment.fallback_count == 0
-    # No triangle turns inside out, outside the ears (whose shell stands up to 3 cm off
-    # the coarse control mesh; see the README's limits).
-    g0 = generic_head().geometry
-    f = g0.faces.astype(np.int64)
-    flipped = (
-        np.einsum("ij,ij->i", _normals(g0.vertices, f), _normals(model.geometry.vertices, f)) <= 0
-    )
-    away_from_ears = np.abs(g0.vertices[f].mean(axis=1)[:, 0]) < 0.06
-    assert not flipped[away_from_ears].any()
-    assert flipped.mean() < 0.005
+    # No triangle turns inside out.
+    assert _flips(model) == 0
     # The eyeballs sit on the reconstructed pupils.
     for side in ("right", "left"):
         cap = model.eyes[f"{side}_pupil"].vertices.mean(axis=0)  # the small pupil disc

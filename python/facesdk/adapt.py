@@ -137,15 +137,24 @@ class LocalFit:
         return float(np.sqrt(np.mean(np.sum(self.landmark_error**2, axis=1))))
 
 
-def _uniform_laplacian(faces: NDArray[np.integer], n: int) -> Array:
-    """Graph Laplacian I − D⁻¹A of the control mesh (dense; control meshes are small)."""
-    adj = np.zeros((n, n))
-    for a, b in ((0, 1), (1, 2), (2, 0)):
-        adj[faces[:, a], faces[:, b]] = 1.0
-        adj[faces[:, b], faces[:, a]] = 1.0
-    degree = adj.sum(axis=1)
-    degree[degree == 0] = 1.0
-    out: Array = np.eye(n) - adj / degree[:, None]
+def _spline(centres: Array, values: Array, ridge: float) -> tuple[Array, Array]:
+    """The 3-D biharmonic spline through ``values`` at ``centres``:
+    ``f(x) = Σ_l w_l |x − c_l| + a₀ + A x``, the interpolant of least bending energy
+    ``∫ |∇²f|²`` over space (Duchon 1977; used for surfaces by Carr et al. 2001).
+    ``ridge`` (in metres) relaxes interpolation to smoothing. Returns the weights
+    (n, 3) and the affine part (4, 3)."""
+    n = len(centres)
+    phi = np.linalg.norm(centres[:, None] - centres[None], axis=2) + ridge * np.eye(n)
+    poly = np.hstack([np.ones((n, 1)), centres])
+    system = np.block([[phi, poly], [poly.T, np.zeros((4, 4))]])
+    rhs = np.vstack([values, np.zeros((4, 3))])
+    solution = np.linalg.lstsq(system, rhs, rcond=None)[0]
+    return solution[:n], solution[n:]
+
+
+def _spline_at(points: Array, centres: Array, weights: Array, affine: Array) -> Array:
+    distance = np.linalg.norm(points[:, None] - centres[None], axis=2)
+    out: Array = distance @ weights + affine[0] + points @ affine[1:]
     return out
 
 
@@ -158,18 +167,20 @@ def local_adaptation(
     *,
     smoothness: float = 1e-3,
     tolerance_m: float = 1e-5,
-    max_iterations: int = 8,
+    max_iterations: int = 12,
 ) -> LocalFit:
     """Move the control nodes so the mesh's landmarks land on their targets (§2.4).
 
     Each landmark is a point of the geometry mesh, ``Σ_j landmark_weights[l, j] ·
     Q[landmark_nodes[l, j]]`` (a vertex, or a triangle with barycentric weights). The
-    control displacement is the smoothest field that moves the landmarks onto their
-    targets: it minimises ``‖J Δ − r‖² + smoothness · ‖L Δ‖²`` where J maps control
-    displacements to landmark displacements through the attachment weights and L is the
-    control mesh's graph Laplacian (so ‖L Δ‖² penalises bending of the displacement
-    field). J ignores how the control normals turn, so the solve is repeated on the
-    actual deformation (Gauss–Newton) until every landmark is within ``tolerance_m``.
+    control nodes move by a smooth field of space: the 3-D biharmonic spline that takes
+    each landmark from where it is to its target (the field of least bending energy,
+    an affine part plus ``Σ w_l |x − x_l|``). A field of position, not of the control
+    mesh's graph, bends as little across a small control triangle as across a large
+    one, so no triangle is squeezed over. The geometry follows through the
+    attachment; since a landmark moves with the control corners around it, not exactly
+    with the field at its own point, the step repeats on the actual deformation until
+    every landmark is within ``tolerance_m``.
 
     Parameters
     ----------
@@ -180,6 +191,9 @@ def local_adaptation(
     landmark_weights : (n, 3) float
     targets : (n, 3) float
         Where the landmarks must go, in the mesh's frame.
+    smoothness
+        Relaxation of each step's spline, relative to the landmarks' mean spacing
+        (≥ 0; larger values take smaller, smoother steps and more of them).
 
     Raises
     ------
@@ -206,20 +220,8 @@ def local_adaptation(
         raise AdaptationError(
             f"control_vertices: expected shape ({attachment.control_nodes}, 3), got {control.shape}"
         )
-    if smoothness <= 0:
-        raise AdaptationError(f"smoothness: must be positive, got {smoothness}")
-    faces = attachment.control_faces.astype(np.int64)
-    K = control.shape[0]
-    # J[l, c]: how far landmark l moves when control node c moves by one unit (the
-    # attachment points move with their corners; the normals' turning is left to the
-    # Gauss–Newton repetition).
-    J = np.zeros((n, K))
-    for j in range(3):
-        tri = faces[attachment.triangle[nodes[:, j]]]  # (n, 3) control corners
-        w = attachment.weights[nodes[:, j]].astype(np.float64) * weights[:, j : j + 1]
-        np.add.at(J, (np.repeat(np.arange(n), 3), tri.ravel()), w.ravel())
-    Lap = _uniform_laplacian(faces, K)
-    A = J.T @ J + smoothness * (Lap.T @ Lap) + 1e-4 * np.eye(K)
+    if not (np.isfinite(smoothness) and smoothness >= 0):
+        raise AdaptationError(f"smoothness: must be a finite number ≥ 0, got {smoothness}")
     current = control.copy()
     iterations = 0
     for iterations in range(1, max_iterations + 1):  # noqa: B007
@@ -228,20 +230,55 @@ def local_adaptation(
         residual = goal - at
         if np.abs(residual).max() <= tolerance_m:
             break
-        current = current + np.linalg.solve(A, J.T @ residual)
+        spacing = np.linalg.norm(at[:, None] - at[None], axis=2).sum() / max(n * (n - 1), 1)
+        w, affine = _spline(at, residual, smoothness * spacing)
+        current = current + _spline_at(current, at, w, affine)
     geometry = deform(attachment, current)
     at = np.einsum("lj,ljk->lk", weights, geometry[nodes].astype(np.float64))
     return LocalFit(current, geometry, at - goal, iterations)
 
 
-def adapt(reconstruction: Any, *, detail: str = "default", smoothness: float = 1e-3) -> FaceModel:
+def _spline_adaptation(
+    geometry: Array,
+    control: Array,
+    nodes: NDArray[np.int64],
+    weights: Array,
+    targets: Array,
+    *,
+    tolerance_m: float = 1e-6,
+    max_iterations: int = 8,
+) -> tuple[Array, Array]:
+    """Moves skin and control mesh together by the biharmonic spline field that takes
+    the skin's landmarks onto ``targets`` (repeated, as a landmark moves with its
+    triangle's corners rather than with the field at its own point)."""
+    geometry, control = geometry.copy(), control.copy()
+    for _ in range(max_iterations):
+        at = np.einsum("lj,ljk->lk", weights, geometry[nodes])
+        residual = targets - at
+        if np.abs(residual).max() <= tolerance_m:
+            break
+        w, affine = _spline(at, residual, 0.0)
+        geometry += _spline_at(geometry, at, w, affine)
+        control += _spline_at(control, at, w, affine)
+    return geometry, control
+
+
+def adapt(reconstruction: Any, *, detail: str = "default") -> FaceModel:
     """The generic head adapted to a person's reconstructed feature points (§2.2–2.4).
 
     1. Global adaptation (§2.2) of the whole head: skin, control mesh and eyes.
-    2. Attachment of the skin to the adapted control mesh (§2.3).
-    3. Local adaptation (§2.4): the control nodes move so the skin's landmarks land on
-       the reconstructed points (the pupils' skin points land just behind the
+    2. Local adaptation (§2.4): skin and control mesh move together by one smooth
+       field of space, the biharmonic spline that takes the skin's landmarks onto the
+       reconstructed points (the pupils' skin points land just behind the
        reconstructed pupils, as on the generic head); the eyeballs follow their sockets.
+    3. Attachment (§2.3) of the adapted skin to the adapted control mesh, which is what
+       expressions then move.
+
+    Moving the skin by the field itself, rather than through the control triangles as
+    :func:`local_adaptation` does, keeps it as smooth as the field: the rig
+    interpolates displacements linearly across each control triangle, which shows as
+    faint creases along the control edges wherever the field bends, and can fold skin
+    that sits in a crease several millimetres off the control mesh.
 
     Parameters
     ----------
@@ -265,9 +302,8 @@ def adapt(reconstruction: Any, *, detail: str = "default", smoothness: float = 1
     for side, i in pupil_idx.items():
         generic_points[i] = head.pupils[side]  # compare pupils with pupils
     fit = global_adaptation(generic_points, points)
-    geometry = fit.apply(head.geometry.vertices).astype(np.float32)
+    geometry = fit.apply(head.geometry.vertices)
     control = fit.apply(head.control_vertices)
-    att = attach(geometry, control, head.control_faces)
     nodes = np.array(
         [head.geometry.faces[head.landmarks[n].triangle] for n in LANDMARKS], dtype=np.int64
     )
@@ -279,8 +315,9 @@ def adapt(reconstruction: Any, *, detail: str = "default", smoothness: float = 1
             head.pupils[side]
         )
         targets[i] = points[i] + fit.linear @ offset
-    local = local_adaptation(att, control, nodes, weights, targets, smoothness=smoothness)
-    moved = local.geometry_vertices
+    geometry, control = _spline_adaptation(geometry, control, nodes, weights, targets)
+    moved = geometry.astype(np.float32)
+    att = attach(moved, control, head.control_faces)
     eyes = {}
     landmarks = {
         n: np.einsum("j,jk->k", weights[i], moved[nodes[i]].astype(np.float64))
@@ -308,7 +345,7 @@ def adapt(reconstruction: Any, *, detail: str = "default", smoothness: float = 1
     )
     return FaceModel(
         geometry=skin,
-        control_vertices=local.control_vertices.astype(np.float32),
+        control_vertices=control.astype(np.float32),
         control_faces=head.control_faces,
         attachment=att,
         landmarks=landmarks,

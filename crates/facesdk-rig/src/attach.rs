@@ -1,10 +1,12 @@
 //! Attachment of geometry nodes to control triangles (paper §2.3, steps 2 and 3).
 
+use std::collections::BinaryHeap;
+
 use glam::{DVec3, Vec3};
 use rayon::prelude::*;
 
 use crate::mesh::control_normals;
-use crate::spatial::KdTree;
+use crate::spatial::Bvh;
 use crate::RigError;
 
 /// How every geometry node rides on the control mesh.
@@ -61,11 +63,9 @@ pub struct AttachmentRef<'a> {
 
 /// Slack on the barycentric weights when accepting a solution, before clamping.
 const WEIGHT_SLACK: f64 = 1e-6;
-/// First number of nearest triangles tried per node.
-const FIRST_CANDIDATES: usize = 8;
 
 /// One attachment candidate.
-#[derive(Debug, Clone, Copy)]
+#[derive(Debug, Clone, Copy, Default)]
 struct Candidate {
     triangle: u32,
     weights: [f64; 3],
@@ -246,12 +246,13 @@ fn closest_point_fallback(
 /// 1 such that Q − P is parallel to `n_P = α n_A + β n_B + γ n_C` at
 /// `P = α A + β B + γ C`, solving the cubic in d exactly per candidate triangle. When
 /// several triangles qualify, the one with the smallest |d| wins. Candidates come from
-/// a k-d tree over the triangles' centroids, nearest first, and the search stops once
-/// no farther triangle can hold a smaller |d| (|Q − P| ≤ |d| because |n_P| ≤ 1), so
-/// attaching costs about L·log K.
+/// a bounding-volume hierarchy over the triangles, nearer boxes first, starting from
+/// the triangle of the previous node; boxes and triangles farther than the best |d| so
+/// far are skipped, since no triangle there can hold a smaller one (|Q − P| ≤ |d|
+/// because |n_P| ≤ 1), so attaching costs about L·log K.
 ///
-/// A node that no triangle's normal field reaches gets the closest point of its
-/// nearest triangle and the projection on that point's normal (see `fallback`).
+/// A node that no triangle's normal field reaches gets the closest point of the
+/// closest triangle and the projection on that point's normal (see `fallback`).
 ///
 /// # Errors
 /// [`RigError`] for an invalid control mesh or a non-finite geometry node.
@@ -272,37 +273,50 @@ pub fn attach(
         .iter()
         .map(|f| f.map(|i| normals[i as usize].as_dvec3()))
         .collect();
-    let centroids: Vec<DVec3> = corners.iter().map(|c| (c[0] + c[1] + c[2]) / 3.0).collect();
-    // Per triangle, the largest distance from its centroid to a corner: a node at
-    // distance D from the centroid is at least D − r from the triangle.
-    let radii: Vec<f64> = corners
-        .iter()
-        .zip(&centroids)
-        .map(|(c, m)| c.iter().map(|p| (*p - *m).length()).fold(0.0, f64::max))
-        .collect();
-    let radius = radii.iter().copied().fold(0.0, f64::max);
-    let tree = KdTree::new(centroids);
-    let m = faces.len();
+    let bvh = Bvh::new(&corners);
     let solved: Vec<(Candidate, bool)> = geometry
         .par_iter()
-        .map_init(Vec::new, |near, &node| {
-            let q = node.as_dvec3();
-            let mut best: Option<Candidate> = None;
-            let mut tried = 0;
-            let mut k = FIRST_CANDIDATES.min(m);
-            loop {
-                tree.nearest(q, k, near);
-                for &(d2, t) in &near[tried..] {
+        .map_init(
+            || (None::<u32>, BinaryHeap::new()),
+            |(previous, queue), &node| {
+                let q = node.as_dvec3();
+                let mut best: Option<Candidate> = None;
+                let mut limit = f64::INFINITY;
+                // Neighbouring nodes mostly ride on the same triangle: trying the last
+                // node's first gives a tight bound on |d| before the search starts.
+                if let Some(t) = *previous {
                     let t_us = t as usize;
-                    // |d| ≥ |Q − P| ≥ (distance to the centroid) − r: skip triangles
-                    // that cannot beat the best so far.
-                    if let Some(b) = best {
-                        if d2.sqrt() - radii[t_us] > b.d.abs()
-                            || closest_point_fallback(q, corners[t_us], corner_normals[t_us]).2
-                                > b.d.abs()
-                        {
-                            continue;
-                        }
+                    if let Some((weights, d)) =
+                        solve_triangle(q, corners[t_us], corner_normals[t_us])
+                    {
+                        best = Some(Candidate {
+                            triangle: t,
+                            weights,
+                            d,
+                        });
+                        limit = d.abs();
+                    }
+                }
+                // Without an exact solution the search visits every triangle and keeps
+                // the closest point for the fallback.
+                let mut closest = (f64::INFINITY, Candidate::default());
+                bvh.search(q, &mut limit, queue, |t, limit| {
+                    let t_us = t as usize;
+                    let (weights, d, dist) =
+                        closest_point_fallback(q, corners[t_us], corner_normals[t_us]);
+                    if dist < closest.0 {
+                        closest = (
+                            dist,
+                            Candidate {
+                                triangle: t,
+                                weights,
+                                d,
+                            },
+                        );
+                    }
+                    // |d| ≥ |Q − P| ≥ the distance to the triangle, as |n_P| ≤ 1.
+                    if best.is_some() && (dist > *limit || Some(t) == best.map(|b| b.triangle)) {
+                        return;
                     }
                     if let Some((weights, d)) =
                         solve_triangle(q, corners[t_us], corner_normals[t_us])
@@ -313,49 +327,19 @@ pub fn attach(
                                 weights,
                                 d,
                             });
+                            *limit = d.abs();
                         }
                     }
-                }
-                tried = near.len();
-                let farthest = near.last().map_or(0.0, |e| e.0.sqrt());
-                let settled = best.is_some_and(|b| farthest - radius > b.d.abs());
-                if settled || k >= m {
-                    break;
-                }
-                k = (k * 4).min(m);
-            }
-            match best {
-                Some(c) => (c, false),
-                None => {
-                    // No exact solution: the closest point of the nearest triangles.
-                    tree.nearest(q, FIRST_CANDIDATES.min(m), near);
-                    let mut fb = (
-                        f64::INFINITY,
-                        Candidate {
-                            triangle: 0,
-                            weights: [1.0, 0.0, 0.0],
-                            d: 0.0,
-                        },
-                    );
-                    for &(_, t) in near.iter() {
-                        let t_us = t as usize;
-                        let (weights, d, dist) =
-                            closest_point_fallback(q, corners[t_us], corner_normals[t_us]);
-                        if dist < fb.0 {
-                            fb = (
-                                dist,
-                                Candidate {
-                                    triangle: t,
-                                    weights,
-                                    d,
-                                },
-                            );
-                        }
+                });
+                match best {
+                    Some(c) => {
+                        *previous = Some(c.triangle);
+                        (c, false)
                     }
-                    (fb.1, true)
+                    None => (closest.1, true),
                 }
-            }
-        })
+            },
+        )
         .collect();
     Ok(Attachment {
         triangle: solved.iter().map(|(c, _)| c.triangle).collect(),

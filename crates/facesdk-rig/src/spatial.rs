@@ -1,106 +1,216 @@
-//! A k-d tree over points, for the nearest control triangles of a geometry node.
+//! A bounding-volume hierarchy over the control triangles, for the triangles nearest to
+//! a geometry node.
+
+use std::cmp::Reverse;
+use std::collections::BinaryHeap;
 
 use glam::DVec3;
 
-/// A static k-d tree: `order` holds point indices arranged so that each subtree is a
-/// contiguous range split at its middle element.
-#[derive(Debug, Clone)]
-pub(crate) struct KdTree {
-    points: Vec<DVec3>,
-    order: Vec<u32>,
+/// Triangles per leaf.
+const LEAF_SIZE: usize = 4;
+
+/// One node of the hierarchy: the box around its triangles and either a leaf range of
+/// `order` (`count > 0`) or two children, the left one right after it in `nodes` and the
+/// right one at `right`.
+#[derive(Debug, Clone, Copy)]
+struct Node {
+    min: DVec3,
+    max: DVec3,
+    start: u32,
+    count: u32,
+    right: u32,
 }
 
-impl KdTree {
-    pub fn new(points: Vec<DVec3>) -> Self {
-        let mut order: Vec<u32> = (0..points.len() as u32).collect();
-        build(&points, &mut order, 0);
-        Self { points, order }
-    }
+/// A static hierarchy of axis-aligned boxes, split at the median centroid along the
+/// longest axis.
+#[derive(Debug, Clone)]
+pub(crate) struct Bvh {
+    nodes: Vec<Node>,
+    order: Vec<u32>,
+    /// Each triangle's own box, to skip it without looking at its corners.
+    boxes: Vec<(DVec3, DVec3)>,
+}
 
-    /// The `k` points nearest to `q`, as (squared distance, index), nearest first.
-    pub fn nearest(&self, q: DVec3, k: usize, out: &mut Vec<(f64, u32)>) {
-        out.clear();
-        if k == 0 || self.order.is_empty() {
-            return;
+impl Bvh {
+    /// The hierarchy over triangles given by their corners.
+    pub fn new(triangles: &[[DVec3; 3]]) -> Self {
+        let boxes: Vec<(DVec3, DVec3)> = triangles
+            .iter()
+            .map(|[a, b, c]| (a.min(*b).min(*c), a.max(*b).max(*c)))
+            .collect();
+        let centroids: Vec<DVec3> = triangles
+            .iter()
+            .map(|[a, b, c]| (*a + *b + *c) / 3.0)
+            .collect();
+        let mut order: Vec<u32> = (0..triangles.len() as u32).collect();
+        let mut nodes = Vec::with_capacity(2 * triangles.len() / LEAF_SIZE + 1);
+        if !order.is_empty() {
+            build(&boxes, &centroids, &mut order, 0, &mut nodes);
         }
-        self.search(q, k, 0, self.order.len(), 0, out);
+        Self {
+            nodes,
+            order,
+            boxes,
+        }
     }
 
-    fn search(
+    /// Visits the triangles nearer than `limit` to `q`, leaves in order of their
+    /// boxes' distance (best first). `visit` gets each triangle and may shrink `limit`;
+    /// the search ends once the nearest box left is farther than the limit, so a
+    /// visitor that lowers it as it finds better candidates sees only the few triangles
+    /// around `q`. With an infinite limit that never shrinks, every triangle is
+    /// visited. `queue` is scratch space, reused between calls.
+    pub fn search(
         &self,
         q: DVec3,
-        k: usize,
-        lo: usize,
-        hi: usize,
-        depth: usize,
-        out: &mut Vec<(f64, u32)>,
+        limit: &mut f64,
+        queue: &mut BinaryHeap<Reverse<(u64, u32)>>,
+        mut visit: impl FnMut(u32, &mut f64),
     ) {
-        if lo >= hi {
+        queue.clear();
+        let Some(root) = self.nodes.first() else {
             return;
-        }
-        let mid = (lo + hi) / 2;
-        let index = self.order[mid];
-        let p = self.points[index as usize];
-        let d2 = (p - q).length_squared();
-        if out.len() < k || d2 < out[out.len() - 1].0 {
-            let at = out.partition_point(|&(e, _)| e <= d2);
-            out.insert(at, (d2, index));
-            out.truncate(k);
-        }
-        let axis = depth % 3;
-        let delta = q[axis] - p[axis];
-        let (near, far) = if delta < 0.0 {
-            ((lo, mid), (mid + 1, hi))
-        } else {
-            ((mid + 1, hi), (lo, mid))
         };
-        self.search(q, k, near.0, near.1, depth + 1, out);
-        if out.len() < k || delta * delta < out[out.len() - 1].0 {
-            self.search(q, k, far.0, far.1, depth + 1, out);
+        // Squared distances are non-negative, so their bit patterns order as they do.
+        queue.push(Reverse((box_distance2(q, root).to_bits(), 0)));
+        while let Some(Reverse((bits, index))) = queue.pop() {
+            if f64::from_bits(bits) > *limit * *limit {
+                break;
+            }
+            let node = &self.nodes[index as usize];
+            if node.count > 0 {
+                let range = node.start as usize..(node.start + node.count) as usize;
+                for &t in &self.order[range] {
+                    let (lo, hi) = self.boxes[t as usize];
+                    let gap = (lo - q).max(q - hi).max(DVec3::ZERO);
+                    if gap.length_squared() <= *limit * *limit {
+                        visit(t, limit);
+                    }
+                }
+                continue;
+            }
+            for child in [index + 1, node.right] {
+                let d2 = box_distance2(q, &self.nodes[child as usize]);
+                if d2 <= *limit * *limit {
+                    queue.push(Reverse((d2.to_bits(), child)));
+                }
+            }
         }
     }
 }
 
-fn build(points: &[DVec3], order: &mut [u32], depth: usize) {
-    if order.len() <= 1 {
-        return;
+fn box_distance2(q: DVec3, node: &Node) -> f64 {
+    (node.min - q)
+        .max(q - node.max)
+        .max(DVec3::ZERO)
+        .length_squared()
+}
+
+fn build(
+    boxes: &[(DVec3, DVec3)],
+    centroids: &[DVec3],
+    order: &mut [u32],
+    start: usize,
+    nodes: &mut Vec<Node>,
+) -> u32 {
+    let (mut min, mut max) = (DVec3::INFINITY, DVec3::NEG_INFINITY);
+    let (mut cmin, mut cmax) = (DVec3::INFINITY, DVec3::NEG_INFINITY);
+    for &t in order.iter() {
+        let (lo, hi) = boxes[t as usize];
+        min = min.min(lo);
+        max = max.max(hi);
+        cmin = cmin.min(centroids[t as usize]);
+        cmax = cmax.max(centroids[t as usize]);
     }
-    let axis = depth % 3;
+    let index = nodes.len() as u32;
+    nodes.push(Node {
+        min,
+        max,
+        start: start as u32,
+        count: order.len() as u32,
+        right: 0,
+    });
+    if order.len() <= LEAF_SIZE {
+        return index;
+    }
+    let extent = cmax - cmin;
+    let axis = if extent.x >= extent.y && extent.x >= extent.z {
+        0
+    } else if extent.y >= extent.z {
+        1
+    } else {
+        2
+    };
     let mid = order.len() / 2;
     order.select_nth_unstable_by(mid, |&a, &b| {
-        points[a as usize][axis].total_cmp(&points[b as usize][axis])
+        centroids[a as usize][axis].total_cmp(&centroids[b as usize][axis])
     });
     let (left, right) = order.split_at_mut(mid);
-    build(points, left, depth + 1);
-    build(points, &mut right[1..], depth + 1);
+    build(boxes, centroids, left, start, nodes);
+    let right_index = build(boxes, centroids, right, start + mid, nodes);
+    let node = &mut nodes[index as usize];
+    node.count = 0;
+    node.right = right_index;
+    index
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
 
+    fn point_triangle_distance(q: DVec3, [a, b, c]: [DVec3; 3]) -> f64 {
+        // Dense sampling of the triangle: enough to check the search order and pruning.
+        let mut best = f64::INFINITY;
+        let n = 40;
+        for i in 0..=n {
+            for j in 0..=(n - i) {
+                let (u, v) = (f64::from(i) / f64::from(n), f64::from(j) / f64::from(n));
+                let p = a + (b - a) * u + (c - a) * v;
+                best = best.min((p - q).length());
+            }
+        }
+        best
+    }
+
     #[test]
-    fn nearest_matches_brute_force() {
+    fn search_prunes_but_never_misses_the_nearest() {
         let mut seed = 9u64;
         let mut rnd = || {
             seed = seed.wrapping_mul(6_364_136_223_846_793_005).wrapping_add(1);
             (seed >> 11) as f64 / (1u64 << 53) as f64
         };
-        let pts: Vec<DVec3> = (0..500).map(|_| DVec3::new(rnd(), rnd(), rnd())).collect();
-        let tree = KdTree::new(pts.clone());
-        let mut out = Vec::new();
-        for _ in 0..50 {
+        let triangles: Vec<[DVec3; 3]> = (0..300)
+            .map(|_| {
+                let c = DVec3::new(rnd(), rnd(), rnd());
+                let mut corner = || c + DVec3::new(rnd(), rnd(), rnd()) * 0.05;
+                [corner(), corner(), corner()]
+            })
+            .collect();
+        let bvh = Bvh::new(&triangles);
+        let mut all = 0;
+        let mut queue = BinaryHeap::new();
+        bvh.search(DVec3::ZERO, &mut { f64::INFINITY }, &mut queue, |_, _| {
+            all += 1
+        });
+        assert_eq!(all, triangles.len());
+        for _ in 0..30 {
             let q = DVec3::new(rnd(), rnd(), rnd());
-            tree.nearest(q, 7, &mut out);
-            let mut brute: Vec<(f64, u32)> = pts
-                .iter()
-                .enumerate()
-                .map(|(i, p)| ((*p - q).length_squared(), i as u32))
-                .collect();
-            brute.sort_by(|a, b| a.0.total_cmp(&b.0));
-            let want: Vec<u32> = brute[..7].iter().map(|e| e.1).collect();
-            let got: Vec<u32> = out.iter().map(|e| e.1).collect();
-            assert_eq!(got, want);
+            let want = (0..triangles.len())
+                .map(|t| (point_triangle_distance(q, triangles[t]), t as u32))
+                .min_by(|a, b| a.0.total_cmp(&b.0))
+                .map(|e| e.1);
+            let mut best = None;
+            let mut visited = 0;
+            bvh.search(q, &mut { f64::INFINITY }, &mut queue, |t, limit| {
+                visited += 1;
+                let d = point_triangle_distance(q, triangles[t as usize]);
+                if d < *limit {
+                    *limit = d;
+                    best = Some(t);
+                }
+            });
+            assert_eq!(best, want);
+            assert!(visited < triangles.len() / 10, "visited {visited}");
         }
     }
 }
