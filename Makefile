@@ -9,15 +9,25 @@ RUST_SOURCES := Cargo.toml $(wildcard Cargo.lock) $(shell find crates -name '*.r
 OUT ?= out/demo
 
 NODE_STAMP := node_modules/.facesdk-installed
+CHROMIUM := /usr/bin/chromium
+SUDO = $(if $(filter 0,$(shell id -u)),,sudo)
 
 .PHONY: install demo test test-slow lint rust-test bench clean
 
 install: $(STAMP) $(NODE_STAMP)
 
-# The Khronos glTF-Validator, used by the tests (versions pinned in package-lock.json).
-$(NODE_STAMP): package.json package-lock.json
+# The Khronos glTF-Validator, and three.js with playwright-core for the renders of
+# tools/render_gltf.mjs, used by the tests (versions pinned in package-lock.json).
+$(NODE_STAMP): package.json package-lock.json | $(CHROMIUM)
 	npm ci --no-audit --no-fund --loglevel=error
 	touch $(NODE_STAMP)
+
+# Debian's Chromium, which playwright-core drives headless (it never downloads a browser).
+# Installed only when missing (apt-get, as root or with sudo).
+$(CHROMIUM):
+	@command -v apt-get >/dev/null || { echo "no apt-get: install Chromium at $(CHROMIUM)" >&2; exit 1; }
+	$(SUDO) apt-get update -qq
+	$(SUDO) env DEBIAN_FRONTEND=noninteractive apt-get install -y -qq --no-install-recommends chromium
 
 $(PY):
 	$(PYTHON) -m venv $(VENV)

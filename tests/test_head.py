@@ -12,7 +12,8 @@ import trimesh
 import facesdk
 from facesdk import LANDMARKS
 from facesdk.anthropometry import MEAN_HEAD_MM
-from facesdk.head import REGIONS, generic_head, head_meshes
+from facesdk.head import REGIONS, _counts, generic_head, head_meshes
+from facesdk.head.check import EdgeCounts, edge_counts, intersecting_pairs, weld
 
 from .test_export import validate
 
@@ -203,3 +204,174 @@ def test_a_front_render_is_found_as_a_face(head: facesdk.head.GenericHead) -> No
         250 + 1400 * (0.02 - head.landmarks["nose_tip"].position[1]) / 0.75,
     )
     assert x < u < x + w and y < v < y + h
+
+
+def test_skin_is_manifold_and_free_of_self_intersections(head: facesdk.head.GenericHead) -> None:
+    v, f = weld(head.geometry.vertices, head.geometry.faces)
+    assert len(v) == head.geometry.n_vertices - len(head.seam)  # only the seam copies join
+    edges = edge_counts(f)
+    assert (edges.boundary, edges.non_manifold, edges.inconsistent) == (0, 0, 0)
+    assert edges.edges == 3 * len(f) // 2
+    assert len(intersecting_pairs(v, f)) == 0
+    counts = _counts(head)
+    assert counts["skin self-intersecting triangle pairs"] == 0
+    assert counts["skin non-manifold edges"] == 0 and counts["skin boundary edges"] == 0
+    assert counts["eyeball self-intersecting triangle pairs"] == 0
+    # The eyeballs come through the skin (the eye openings), so those pairs exist.
+    assert counts["eyeball-skin crossing triangle pairs (the lid margins)"] > 0
+
+
+def test_edge_counts_see_holes_fins_and_flipped_neighbours() -> None:
+    assert edge_counts([[0, 1, 2]]) == EdgeCounts(3, 3, 0, 0)
+    fin = edge_counts([[0, 1, 2], [1, 0, 3], [0, 1, 4]])  # three triangles on edge 0-1
+    assert fin.non_manifold == 1 and fin.inconsistent == 1
+    assert edge_counts([[0, 1, 2], [0, 1, 3]]).inconsistent == 1
+    tetra = [[0, 2, 1], [0, 1, 3], [1, 2, 3], [0, 3, 2]]
+    assert edge_counts(tetra) == EdgeCounts(6, 0, 0, 0)
+
+
+def test_intersection_counter_on_hand_made_meshes() -> None:
+    v = np.array(
+        [
+            [0.0, 0.0, 0.0],  # 0-2: a triangle in the plane z = 0
+            [2.0, 0.0, 0.0],
+            [0.0, 2.0, 0.0],
+            [0.5, 0.5, -1.0],  # 3-5: pierces it at (0.5, 0.5, 0)
+            [0.5, 0.5, 1.0],
+            [3.0, 3.0, 0.0],
+            [5.0, 5.0, 5.0],  # 6-8: far off
+            [6.0, 5.0, 5.0],
+            [5.0, 6.0, 5.0],
+            [2.0, 0.0, 0.0],  # 9-11: touches the first at its corner, does not cross
+            [3.0, 0.0, 1.0],
+            [3.0, 1.0, -1.0],
+            [0.3, 0.3, 1.0],  # 12-13: with vertex 0, folds through the first
+            [0.3, 0.3, -1.0],
+            [0.2, 0.2, 0.0],  # 14-16: in the first's plane, inside it
+            [1.0, 0.2, 0.0],
+            [0.2, 1.0, 0.0],
+        ]
+    )
+    f = np.array([[0, 1, 2], [3, 4, 5], [6, 7, 8], [9, 10, 11], [0, 12, 13], [14, 15, 16]])
+    pairs = intersecting_pairs(v, f)
+    # The fold and the piercing triangle both pass through the coplanar one, too; the
+    # piercing and the folding triangles lie in one plane, x = y, apart.
+    assert pairs.tolist() == [[0, 1], [0, 4], [0, 5], [1, 5], [4, 5]]
+    # Between two meshes: the far triangle, in both, lies on itself; the first and the
+    # piercing one cross; the touching one crosses neither.
+    between = intersecting_pairs(v, f[[2, 0]], other=(v, f[[3, 2, 1]]))
+    assert between.tolist() == [[0, 1], [1, 2]]
+    # Neighbours sharing an edge are not crossings.
+    assert len(intersecting_pairs(v, np.array([[0, 1, 2], [1, 0, 4]]))) == 0
+
+
+def test_intersection_counter_matches_brute_force() -> None:
+    """On a soup of random triangles, every pair tested one by one, another way: the
+    point where an edge meets the other triangle's plane, in barycentric coordinates."""
+    rng = np.random.default_rng(7)
+    n = 250
+    tri = rng.uniform(0.0, 10.0, (n, 1, 3)) + rng.normal(0.0, 0.8, (n, 3, 3))
+    tri[:20] *= [1.0, 1.0, 0.05]  # some long flat ones, several cells wide
+    tri[:20] *= 3.0
+
+    i, j = np.triu_indices(n, k=1)
+
+    def edges_meet(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+        """Whether an edge of triangles a (m, 3, 3) passes through triangles b."""
+        normal = np.cross(b[:, 1] - b[:, 0], b[:, 2] - b[:, 0])
+        e1, e2 = b[:, 1] - b[:, 0], b[:, 2] - b[:, 0]
+        gram = np.stack(
+            [
+                np.stack([np.sum(e1 * e1, 1), np.sum(e1 * e2, 1)], 1),
+                np.stack([np.sum(e1 * e2, 1), np.sum(e2 * e2, 1)], 1),
+            ],
+            1,
+        )
+        out = np.zeros(len(a), bool)
+        for k in range(3):
+            p, q = a[:, k], a[:, (k + 1) % 3]
+            dp = np.sum((p - b[:, 0]) * normal, 1)
+            dq = np.sum((q - b[:, 0]) * normal, 1)
+            x = p + (q - p) * (dp / np.where(dp == dq, 1.0, dp - dq))[:, None] - b[:, 0]
+            rhs = np.stack([np.sum(x * e1, 1), np.sum(x * e2, 1)], 1)[..., None]
+            w = np.linalg.solve(gram, rhs)[..., 0]
+            out |= (dp * dq < 0) & (w[:, 0] > 0) & (w[:, 1] > 0) & (w.sum(1) < 1)
+        return out
+
+    meets = edges_meet(tri[i], tri[j]) | edges_meet(tri[j], tri[i])
+    expected = np.stack([i[meets], j[meets]], 1).tolist()
+    got = intersecting_pairs(tri.reshape(-1, 3), np.arange(3 * n).reshape(n, 3))
+    assert len(expected) > 20
+    assert got.tolist() == expected
+
+
+@pytest.mark.slow
+def test_the_high_detail_head() -> None:
+    """``detail="high"``: up to about 100k vertices, as sound as the default head."""
+    high = generic_head(detail="high")
+    g = high.geometry
+    assert 60_000 <= g.n_vertices <= 100_000
+    assert g.n_vertices > 3 * generic_head().geometry.n_vertices
+    v, f = weld(g.vertices, g.faces)
+    assert edge_counts(f) == EdgeCounts(3 * len(f) // 2, 0, 0, 0)
+    assert trimesh.Trimesh(v, f, process=False).euler_number == 2
+    assert len(intersecting_pairs(v, f)) == 0
+    points = high.landmark_points() * 1000
+    for i, name in enumerate(LANDMARKS):
+        assert np.linalg.norm(points[i] - MEAN_HEAD_MM[name]) < 2.0, name
+    assert 150 <= len(high.control_vertices) <= 400
+    att = facesdk.attach(g.vertices, high.control_vertices, high.control_faces)
+    assert att.fallback_count == 0
+    back = facesdk.deform(att, high.control_vertices)
+    assert np.abs(back - g.vertices).max() < 1e-5 * np.ptp(g.vertices, axis=0).max()
+    assert len(high.regions) == len(g.faces) and set(high.parts) == set(generic_head().parts)
+
+
+def test_nose_profile_and_nostrils(head: facesdk.head.GenericHead) -> None:
+    from facesdk.anthropometry import PROFILE_MM
+    from facesdk.head import shape
+
+    g = head.geometry
+    v = g.vertices.astype(np.float64) * 1000
+    # The midline column of the grid, from the nose tip down the upper lip: the
+    # subnasale is where the profile turns from the columella (going back) to the lip
+    # (going down), its tangent at 45°.
+    mid = np.flatnonzero((np.abs(v[:, 0]) < 1e-6) & (v[:, 2] > 0) & (v[:, 1] < -40))
+    mid = mid[(v[mid, 1] > -60)]
+    prof = v[mid][np.argsort(np.arccos(np.clip(shape._direction(v[mid])[:, 1], -1, 1)))]
+    step = np.diff(prof, axis=0)
+    angle = np.degrees(np.arctan2(-step[:, 1], -step[:, 2]))
+    turn = np.flatnonzero((angle[1:] >= 45) & (angle[:-1] < 45) & (prof[1:-1, 2] < 15))[0]
+    sn = prof[turn + 1]
+    assert np.linalg.norm(sn - PROFILE_MM["subnasale"]) < 2.0
+    assert (
+        np.linalg.norm(
+            head.landmark_points()[LANDMARKS.index("nose_tip")] * 1000 - MEAN_HEAD_MM["nose_tip"]
+        )
+        < 2.0
+    )
+    # Two nostril pits, one each side of the columella, seen from below as dark hollows
+    # and from the front as openings under the tip.
+    depth = shape._nostrils(shape._direction(v))
+    assert depth.max() > 6.0 and (depth[np.abs(v[:, 0]) < 2.0] == 0).all()
+    inside = depth[g.faces].min(axis=1) > 0.4 * shape.NOSTRIL_DEPTH
+    near = (depth[g.faces].max(axis=1) == 0) & (
+        np.linalg.norm(v[g.faces].mean(axis=1)[:, :2] - [0.0, -46.0], axis=1) < 16
+    )
+    below = facesdk.Camera.look_at(
+        [0.0, -0.35, 0.12], [0.0, -0.045, 0.012], focal_px=4500.0, width=400, height=300
+    )
+    # The camera of the face-detection test, zoomed in: 2 cm above the nose tip, 75 cm off.
+    front = facesdk.Camera(
+        np.diag([1.0, -1.0, -1.0]), np.array([0.0, -0.02, 0.75]), 5000.0, 400, 500
+    )
+    for cam, least in ((below, 2000), (front, 8)):
+        out = facesdk.render_mesh(g.vertices, g.faces, cam, normals=g.normals, specular=0.0)
+        t = out.triangle
+        seen = (t >= 0) & inside[np.maximum(t, 0)]
+        x_seen = v[g.faces[t[seen]]].mean(axis=1)[:, 0]
+        assert (x_seen < 0).sum() > least and (x_seen > 0).sum() > least
+        if cam is below:
+            grey = out.rgba[..., :3].astype(np.float64).mean(axis=2)
+            ring = (t >= 0) & near[np.maximum(t, 0)]
+            assert grey[seen].mean() < 0.93 * grey[ring].mean()

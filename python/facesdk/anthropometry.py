@@ -10,7 +10,10 @@ to the millimetre and averaged over sexes:
 - nose width (al–al) 35 mm, nose tip (prn) 38 mm below the pupils and 22 mm in front of
   them, alar base 44 mm below the pupils;
 - mouth width (ch–ch) 50 mm, stomion 71 mm below the pupils;
-- ear length (sa–sba) 60 mm, ears set about 145 mm apart and 85 mm behind the pupils.
+- ear length (sa–sba) 60 mm, ears set about 145 mm apart and 85 mm behind the pupils;
+- upper lip height (sn–sto) 21 mm and nasal tip protrusion (sn–prn) 20 mm, which put
+  the subnasale 50 mm below the pupils and 16 mm behind the nose tip
+  (:data:`PROFILE_MM`).
 
 facesdk uses the mean head as a start for the factorization and, in the synthetic
 subjects, as the centre of the per-person variation. It is not the generic head mesh.
@@ -25,7 +28,7 @@ from numpy.typing import NDArray
 
 from .landmarks import LANDMARKS
 
-__all__ = ["MEAN_HEAD_MM", "mean_head_points"]
+__all__ = ["MEAN_HEAD_MM", "PROFILE_MM", "mean_head_points"]
 
 #: Head frame, millimetres: +X to the person's left, +Y up, +Z out of the face, origin
 #: between the pupils.
@@ -44,6 +47,13 @@ MEAN_HEAD_MM: Final[dict[str, tuple[float, float, float]]] = {
     "right_lip_corner": (-25.0, -72.0, -2.0),
     "left_lip_corner": (25.0, -72.0, -2.0),
     "lip_center": (0.0, -71.0, 8.0),
+}
+
+
+#: Points of the midline profile that are not among the 14 feature points, same frame
+#: and units: the subnasale (sn), where the columella meets the upper lip.
+PROFILE_MM: Final[dict[str, tuple[float, float, float]]] = {
+    "subnasale": (0.0, -50.0, 6.0),
 }
 
 

@@ -27,6 +27,7 @@ from numpy.typing import NDArray
 from .._io import write_bytes_atomic
 from ..export import GltfMesh
 from ..landmarks import LANDMARKS
+from .check import edge_counts, intersecting_pairs, weld
 from .mesh import REGIONS, GenericHead, Landmark, SurfaceMesh, build_head
 
 __all__ = [
@@ -68,7 +69,8 @@ def _cache_path(detail: str) -> Path:
 
 @lru_cache(maxsize=2)
 def generic_head(*, detail: str = "default") -> GenericHead:
-    """The generic head; ``detail`` is ``"default"`` (about 20k vertices) or ``"high"``.
+    """The generic head; ``detail`` is ``"default"`` (about 25k vertices) or ``"high"``
+    (about 98k).
 
     Built on first use (under a second) and kept on disk (``$FACESDK_CACHE``, else
     ``~/.cache/facesdk``) and for the process; later loads take milliseconds. The result
@@ -135,6 +137,56 @@ def head_meshes(head: GenericHead, *, with_control_mesh: bool = False) -> list[G
     return meshes
 
 
+def _eyeballs(head: GenericHead) -> dict[str, tuple[NDArray[np.float64], NDArray[np.int64]]]:
+    """Each eyeball's sclera, iris and pupil as one welded mesh, by side."""
+    out = {}
+    for side in ("right", "left"):
+        parts = [head.eyes[f"{side}_{p}"] for p in ("sclera", "iris", "pupil")]
+        offsets = np.cumsum([0] + [p.n_vertices for p in parts])
+        out[side] = weld(
+            np.concatenate([p.vertices for p in parts]),
+            np.concatenate(
+                [p.faces.astype(np.int64) + o for p, o in zip(parts, offsets, strict=False)]
+            ),
+        )
+    return out
+
+
+def _soundness(head: GenericHead) -> dict[str, int]:
+    """Topology and crossing counts of the skin and the eyeballs (see :mod:`.check`)."""
+    v, f = weld(head.geometry.vertices, head.geometry.faces)
+    edges = edge_counts(f)
+    out = {
+        "skin boundary edges": edges.boundary,
+        "skin non-manifold edges": edges.non_manifold,
+        "skin edges wound inconsistently": edges.inconsistent,
+        "skin self-intersecting triangle pairs": len(intersecting_pairs(v, f)),
+    }
+    eyes = _eyeballs(head)
+    eye_edges = [edge_counts(ef) for _, ef in eyes.values()]
+    out["eyeball boundary and non-manifold edges"] = sum(
+        e.boundary + e.non_manifold for e in eye_edges
+    )
+    out["eyeball self-intersecting triangle pairs"] = sum(
+        len(intersecting_pairs(ev, ef)) for ev, ef in eyes.values()
+    )
+    # The eyeballs come through the skin at the eye openings; the skin that crosses the
+    # cornea (iris and pupil) hides part of it.
+    out["eyeball-skin crossing triangle pairs (the lid margins)"] = sum(
+        len(intersecting_pairs(ev, ef, other=(v, f))) for ev, ef in eyes.values()
+    )
+    out["cornea-skin crossing triangle pairs"] = sum(
+        len(
+            intersecting_pairs(
+                head.eyes[f"{s}_{p}"].vertices, head.eyes[f"{s}_{p}"].faces, other=(v, f)
+            )
+        )
+        for s in ("right", "left")
+        for p in ("iris", "pupil")
+    )
+    return out
+
+
 def _counts(head: GenericHead) -> dict[str, object]:
     """The numbers ``facesdk head info`` prints."""
     g = head.geometry
@@ -154,4 +206,5 @@ def _counts(head: GenericHead) -> dict[str, object]:
         "region triangles": {r: int((head.regions == i).sum()) for i, r in enumerate(REGIONS)},
         "boundary triangles": int(head.boundary.sum()),
         "parts": {k: len(v) for k, v in head.parts.items()},
+        **_soundness(head),
     }

@@ -2,12 +2,14 @@
 
 The geometry mesh samples the star-shaped surface of :mod:`.shape` on a grid of
 directions (azimuth φ around the vertical axis, φ = 0 facing +Z; polar angle θ from the
-crown down to the neck cut), denser toward the face, closed by a fan at the crown and a
-flat disc at the neck. The UV layout is the grid itself: u runs with φ (the seam at the
-back of the head, φ = ±π), v with θ (crown at the top of the image), both warped the
-same way as the sampling, so the face gets most texels. The control mesh samples the
-same surface on a coarse grid with the same warps, refined (each selected triangle split
-in four, its neighbours in two) where the skin stands far off it.
+crown down to the neck cut), denser toward the face and densest (evenly spaced rows)
+from the nose tip to below the lips, where the nostrils and the lip line are; closed by
+a fan at the crown and a flat disc at the neck. The UV layout is the grid itself: u runs
+with φ (the seam at the back of the head, φ = ±π), v with θ (crown at the top of the
+image), both warped the same way as the sampling, so the face gets most texels. The
+control mesh samples the same surface on a coarse grid with the same warps, refined
+(each selected triangle split in four, its neighbours in two) where the skin stands far
+off it.
 """
 
 from __future__ import annotations
@@ -29,6 +31,8 @@ THETA_MAX = np.radians(168.0)
 #: Eyeball radius (mm); the front of each eyeball is the anthropometric pupil point.
 EYE_RADIUS = 12.0
 IRIS_ANGLE = np.radians(30.0)
+#: Polar angles (radians) from the nose tip to below the lips: the rows are finer here.
+FINE_BAND = (np.radians(112.0), np.radians(133.0))
 PUPIL_ANGLE = np.radians(11.0)
 
 
@@ -39,13 +43,38 @@ def _warp(s: Array, *, density: float) -> Array:
     return out
 
 
+def _refine_rows(theta: Array, step: float) -> Array:
+    """Resample rows so their spacing is at most ``step`` in :data:`FINE_BAND`, growing
+    smoothly (by a fifth of the distance) back to the original spacing outside it.
+
+    The nose's underside (its nostrils) and the lip line lie in the band, where the
+    face-centred warp alone is too coarse.
+    """
+    lo, hi = FINE_BAND
+    t = np.linspace(theta[0], theta[-1], 20_001)
+    coarse = np.interp(t, 0.5 * (theta[1:] + theta[:-1]), np.diff(theta))
+    outside = np.maximum(lo - t, 0.0) + np.maximum(t - hi, 0.0)
+    spacing = np.minimum(coarse, step + 0.2 * outside)
+    # Rows at equal steps of the integral of 1 / spacing: spacing where asked.
+    cdf = np.concatenate([[0.0], np.cumsum(np.diff(t) / (0.5 * (spacing[1:] + spacing[:-1])))])
+    n = round(float(cdf[-1]))
+    out: Array = np.interp(np.linspace(0.0, cdf[-1], n + 1), cdf, t)
+    return out
+
+
 def _grid(
-    n_phi: int, n_theta: int, *, phi_extra: Array | None = None, theta_extra: Array | None = None
+    n_phi: int,
+    n_theta: int,
+    *,
+    phi_extra: Array | None = None,
+    theta_extra: Array | None = None,
+    fine_step: float = 0.0,
 ) -> tuple[Array, Array, Array, Array]:
     """Directions of a (rows, cols) grid, its (φ, θ) and its UVs.
 
     ``phi_extra`` and ``theta_extra`` add columns and rows (radians) where a coarse
-    grid must follow small features (the control mesh's ears).
+    grid must follow small features (the control mesh's ears). ``fine_step``
+    (radians) is the row spacing in :data:`FINE_BAND`.
     """
     su = np.linspace(-1.0, 1.0, n_phi + 1)
     phi = np.pi * _warp(su, density=3.0)
@@ -59,6 +88,9 @@ def _grid(
         su = np.linspace(-1.0, 1.0, len(phi))
     if theta_extra is not None:
         theta = np.unique(np.concatenate([theta, theta_extra]))
+        sv = np.linspace(-1.0, 1.0, len(theta))
+    if fine_step:
+        theta = _refine_rows(theta, fine_step)
         sv = np.linspace(-1.0, 1.0, len(theta))
     th, ph = np.meshgrid(theta, phi, indexing="ij")
     d = np.stack([np.sin(th) * np.sin(ph), np.cos(th), np.sin(th) * np.cos(ph)], axis=-1)
@@ -144,9 +176,12 @@ def _surface(
     *,
     phi_extra: Array | None = None,
     theta_extra: Array | None = None,
+    fine_step: float = 0.0,
 ) -> tuple[Array, NDArray[np.int64], Array, NDArray[np.int64]]:
     """Vertices (mm), faces, UVs and the seam of a sampled surface with its two caps."""
-    d, _, _, uv = _grid(n_phi, n_theta, phi_extra=phi_extra, theta_extra=theta_extra)
+    d, _, _, uv = _grid(
+        n_phi, n_theta, phi_extra=phi_extra, theta_extra=theta_extra, fine_step=fine_step
+    )
     rows, cols = d.shape[:2]
     p = shape.points(d.reshape(-1, 3)).reshape(rows, cols, 3)
     verts = [p.reshape(-1, 3)]
@@ -376,10 +411,11 @@ def _parts(v: Array) -> dict[str, NDArray[np.uint32]]:
 
 
 def build_head(*, detail: str = "default") -> GenericHead:
-    """Generate the generic head. ``detail``: ``"default"`` (~20k vertices) or ``"high"``."""
-    n_phi, n_theta = {"default": (180, 110), "high": (420, 230)}[detail]
+    """Generate the generic head. ``detail``: ``"default"`` (about 25k vertices) or
+    ``"high"`` (about 98k)."""
+    n_phi, n_theta, fine = {"default": (180, 110, 0.6), "high": (400, 205, 0.36)}[detail]
     shape = HeadShape()
-    v, f, uv, seam = _surface(shape, n_phi, n_theta)
+    v, f, uv, seam = _surface(shape, n_phi, n_theta, fine_step=np.radians(fine))
     normals = vertex_normals(v, f, seam)
     landmarks = {}
     for name in LANDMARKS:

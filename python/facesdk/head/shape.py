@@ -4,8 +4,16 @@ Every surface point is ``CENTRE + r(d) d`` for a unit direction d. The radius r 
 smooth union of a few ellipsoids (cranium, face, jaw, neck) plus sculpted features
 (brow ridge, eye sockets, nose, cheekbones, lips, chin, ears), then corrected so the
 surface passes through the 14 anthropometric landmarks of
-:mod:`facesdk.anthropometry`. Being star-shaped, the surface is closed, free of
-self-intersections and parametrized by the direction, which also gives its UV layout.
+:mod:`facesdk.anthropometry` and its subnasale (``PROFILE_MM``: upper lip height sn–sto
+21 mm, nasal tip protrusion sn–prn 20 mm).
+
+The nose's underside rises from the subnasale to the tip (the dorsum fades out over
+the 18 mm below the tip instead of ending in a step), and carries two nostril pits 8 mm
+deep: centred 7 mm either side of the midline, between the columella and the alae
+(al–al 35 mm), 5.2 mm wide and 11 mm long from just behind the tip to the alar base.
+The pits are hollows of r itself, so the surface stays star-shaped. Being star-shaped,
+the surface is closed, free of self-intersections and parametrized by the direction,
+which also gives its UV layout.
 
 All lengths here are millimetres in the head frame (+X to the person's left, +Y up, +Z
 out of the face, origin between the pupils); the mesh module converts to metres.
@@ -16,7 +24,7 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
-from ..anthropometry import MEAN_HEAD_MM
+from ..anthropometry import MEAN_HEAD_MM, PROFILE_MM
 
 Array = NDArray[np.float64]
 
@@ -62,6 +70,34 @@ def _base_radius(d: Array) -> Array:
     return np.where(down, np.minimum(r, cut), r)
 
 
+#: Nostril openings: the centre of each on the nose's underside (the right one; the
+#: left one mirrors it), half-length front to back and half-width (mm), and depth.
+NOSTRIL_CENTRE = (-7.0, -46.0, 11.0)
+NOSTRIL_HALF_LENGTH = 5.5
+NOSTRIL_HALF_WIDTH = 2.6
+NOSTRIL_DEPTH = 8.0
+
+
+def _nostrils(d: Array) -> Array:
+    """Depth (mm, inward along d) of the two nostril pits, in directions d (n, 3)."""
+    theta = np.arccos(np.clip(d[:, 1], -1.0, 1.0))
+    phi = np.arctan2(d[:, 0], d[:, 2])
+    out = np.zeros(len(d))
+    for sx in (-1.0, 1.0):
+        c = np.array(NOSTRIL_CENTRE) * [sx, 1.0, 1.0] - CENTRE
+        # Angular half-extents: the pit's size over its distance from the centre; front
+        # to back it lies along the underside, which the rays from the centre cross at
+        # about 64° (sine 0.9).
+        dist = float(np.linalg.norm(c))
+        horiz = float(np.hypot(c[0], c[2]))
+        t0, p0 = np.arccos(c[1] / dist), np.arctan2(c[0], c[2])
+        rho2 = ((phi - p0) * horiz / NOSTRIL_HALF_WIDTH) ** 2 + (
+            (theta - t0) * dist / (0.9 * NOSTRIL_HALF_LENGTH)
+        ) ** 2
+        out += NOSTRIL_DEPTH * np.clip(1.0 - rho2, 0.0, None)
+    return out
+
+
 def _features(p: Array, d: Array) -> Array:
     """Sculpted relief (mm, along d) at base surface points p (n, 3)."""
     x, y, z = p[:, 0], p[:, 1], p[:, 2]
@@ -73,9 +109,12 @@ def _features(p: Array, d: Array) -> Array:
     # Eye sockets: deep under the brow, shallow toward the cheeks.
     relief -= 1.2 * _gauss(ax, y, 31.5, 2.0, 13.0, 8.5)
     # Nose: dorsum from the nasion down to the tip, the tip, the alae.
-    t = np.clip((14.0 - y) / 52.0, 0.0, 1.0)  # 0 at the nasion, 1 at the tip
-    dorsum = (3.0 + 14.0 * t**1.3) * np.exp(-0.5 * (x / (5.5 + 4.0 * t)) ** 2) * (y > -41.0)
-    relief += dorsum * (y < 16.0)
+    t = np.clip((14.0 - y) / 46.0, 0.0, 1.0)  # 0 at the nasion, 1 at the tip
+    # Below the tip the dorsum fades smoothly, so the columella is a sloping underside
+    # that the sampling resolves (and the nostrils can open in), not a step.
+    under = np.clip((-32.0 - y) / 18.0, 0.0, 1.0)
+    dorsum = (3.0 + 14.0 * t**1.3) * np.exp(-0.5 * (x / (5.5 + 4.0 * t)) ** 2)
+    relief += dorsum * (y < 16.0) * 0.5 * (1.0 + np.cos(np.pi * under))
     relief += 4.0 * _gauss(x, y, 0.0, -37.0, 7.0, 5.0)
     relief += 2.5 * _gauss(ax, y, 16.0, -43.0, 5.0, 4.5)
     # Columella and philtrum down to the upper lip.
@@ -90,6 +129,7 @@ def _features(p: Array, d: Array) -> Array:
     # Cheekbones.
     relief += 5.0 * _gauss(ax, y, 45.0, -22.0, 12.0, 10.0)
     relief *= front
+    relief -= _nostrils(d)
     # Ears: a shell whose outer face stands at the ears' lateral position (68 mm at the
     # lobe, 72 mm at the top, set back 7 mm in the bowl), blended into the head at its
     # outline.
@@ -134,13 +174,14 @@ class HeadShape:
         # The pupils are on the eyeballs, which stand proud of the skin: the skin there
         # is left where the socket puts it, a little behind.
         keep = [i for i, n in enumerate(names) if not n.endswith("_pupil")]
-        targets = targets[keep]
+        # The profile points (the subnasale) are held the same way.
+        targets = np.concatenate([targets[keep], np.array(list(PROFILE_MM.values()))])
         self.anchor_dirs = _direction(targets)
         target_r = np.linalg.norm(targets - CENTRE, axis=1)
         # Solve the bump amplitudes so that r(anchor) hits every landmark's radius; the
         # bumps overlap a little, so it is a small linear system.
         basis = _correction_basis(self.anchor_dirs, self.anchor_dirs)
-        self.amplitudes = np.zeros(len(keep))
+        self.amplitudes = np.zeros(len(targets))
         self.amplitudes = np.linalg.solve(basis, target_r - self._uncorrected(self.anchor_dirs))
 
     def _uncorrected(self, d: Array) -> Array:
