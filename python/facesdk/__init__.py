@@ -17,6 +17,7 @@ from .errors import (
     PackagingError,
     PhotoError,
     ReconstructionError,
+    TextureError,
 )
 from .export import GltfMesh, MorphAnimation, glb_bytes, write_glb
 from .landmarks import LANDMARKS, VIEWS
@@ -30,8 +31,9 @@ from .reconstruct import (
     load_reconstruction,
     reconstruct,
 )
-from .render import Camera, Rendering, render_mesh
+from .render import Camera, Rendering, render, render_mesh
 from .rig import Attachment, attach, deform
+from .texture import Texture, build_texture
 
 __all__ = [
     "LANDMARKS",
@@ -55,11 +57,14 @@ __all__ = [
     "ReconstructionError",
     "Rendering",
     "Subject",
+    "Texture",
+    "TextureError",
     "View",
     "ViewPose",
     "__version__",
     "adapt",
     "attach",
+    "build_texture",
     "coverage_table",
     "deform",
     "errors",
@@ -73,6 +78,7 @@ __all__ = [
     "local_adaptation",
     "read_photo_info",
     "reconstruct",
+    "render",
     "render_mesh",
     "save_marks",
     "write_glb",

@@ -19,6 +19,7 @@ __all__ = [
     "paper_iteration",
     "perspective_eval",
     "render_mesh",
+    "sample_texels",
     "write_glb",
 ]
 
@@ -144,3 +145,25 @@ def render_mesh(
     cull_back_faces: bool = True,
 ) -> tuple[NDArray[np.uint8], NDArray[np.int32], NDArray[np.float32], NDArray[np.float32]]:
     """RGBA, triangle ids, barycentrics and depth of a render."""
+
+def sample_texels(
+    positions: NDArray[np.float32],
+    normals: NDArray[np.float32],
+    corners: NDArray[np.uint32],
+    barycentric: NDArray[np.float32],
+    hidden_spheres: NDArray[np.float32],
+    rotation: NDArray[np.float32],
+    translation: list[float],
+    focal_px: float,
+    width: int,
+    height: int,
+    depth: NDArray[np.float32],
+    depth_scale: float,
+    photo: NDArray[np.uint8],
+    *,
+    grazing_cos: float,
+    full_cos: float,
+    view_angle: bool,
+    tolerance: float,
+) -> tuple[NDArray[np.float32], NDArray[np.float32]]:
+    """Linear colour and viewing-angle weight (0 where unseen) of every texel in a photo."""

@@ -14,6 +14,7 @@ __all__ = [
     "PackagingError",
     "PhotoError",
     "ReconstructionError",
+    "TextureError",
 ]
 
 
@@ -35,6 +36,10 @@ class ReconstructionError(FaceSdkError):
 
 class AdaptationError(FaceSdkError):
     """The generic head could not be attached to or adapted to the reconstruction."""
+
+
+class TextureError(FaceSdkError):
+    """The texture image could not be made from the photos."""
 
 
 class ExportError(FaceSdkError):

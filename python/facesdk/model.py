@@ -2,8 +2,8 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
-from typing import Any
+from dataclasses import dataclass, field, replace
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import trimesh
@@ -13,6 +13,9 @@ from .export import GltfMesh
 from .head import REGIONS, SurfaceMesh, skin_and_eye_meshes
 from .landmarks import LANDMARKS
 from .rig import Attachment
+
+if TYPE_CHECKING:
+    from .texture import Texture
 
 __all__ = ["FaceModel"]
 
@@ -39,6 +42,11 @@ class FaceModel:
         Texture regions of the skin triangles (see :data:`facesdk.head.REGIONS`).
     parts : dict[str, (n,) uint32]
         Named vertex groups.
+    targets : dict[str, (L, 3) float32]
+        Morph targets of the skin (vertex displacements) by name, for expressions.
+    texture : Texture or None
+        The skin's texture from the photos (:func:`facesdk.build_texture`); see
+        :meth:`with_texture`.
     """
 
     geometry: SurfaceMesh
@@ -52,6 +60,12 @@ class FaceModel:
     regions: NDArray[np.uint8]
     boundary: NDArray[np.bool_]
     parts: dict[str, NDArray[np.uint32]] = field(default_factory=dict)
+    targets: dict[str, NDArray[np.float32]] = field(default_factory=dict)
+    texture: Texture | None = None
+
+    def with_texture(self, texture: Texture) -> FaceModel:
+        """This model with ``texture`` on its skin (and the irises in its colour)."""
+        return replace(self, texture=texture)
 
     def landmark_points(self) -> NDArray[np.float64]:
         """(14, 3) landmarks in :data:`facesdk.LANDMARKS` order."""
@@ -63,8 +77,25 @@ class FaceModel:
 
     def gltf_meshes(self) -> list[GltfMesh]:
         """The model's meshes for :func:`facesdk.write_glb`: skin (landmarks in its node's
-        extras) and the six eye parts."""
-        return skin_and_eye_meshes(self.geometry, self.eyes, self.landmarks)
+        extras; textured when the model has a texture, whose bytes
+        :meth:`texture_bytes` gives) and the six eye parts."""
+        iris = None if self.texture is None else self.texture.iris_colour
+        rgba = None if iris is None else (float(iris[0]), float(iris[1]), float(iris[2]), 1.0)
+        return skin_and_eye_meshes(
+            self.geometry, self.eyes, self.landmarks, textured=self.texture is not None, iris=rgba
+        )
+
+    def texture_bytes(self, *, jpeg: bool = False) -> bytes | None:
+        """The texture as PNG (or JPEG) bytes for :func:`facesdk.write_glb`, if any."""
+        if self.texture is None:
+            return None
+        return self.texture.jpeg_bytes() if jpeg else self.texture.png_bytes()
+
+    def write_glb(self, path: Any, *, jpeg: bool = False) -> Any:
+        """Write the model (with its texture) as GLB, atomically; returns the path."""
+        from .export import write_glb  # noqa: PLC0415
+
+        return write_glb(path, self.gltf_meshes(), texture=self.texture_bytes(jpeg=jpeg))
 
     def to_trimesh(self) -> Any:
         """The skin as a ``trimesh.Trimesh`` (UVs as its texture visuals)."""

@@ -9,9 +9,9 @@ the texture step and other visibility queries.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
-from typing import Protocol
+from typing import Any, Protocol
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -19,7 +19,7 @@ from numpy.typing import ArrayLike, NDArray
 from . import _core
 from .errors import ExportError
 
-__all__ = ["Camera", "CameraLike", "Rendering", "render_mesh"]
+__all__ = ["Camera", "CameraLike", "Rendering", "render", "render_mesh"]
 
 
 class CameraLike(Protocol):
@@ -179,3 +179,126 @@ def render_mesh(
     except (_core.ExportInputError, _core.RigInputError) as exc:
         raise ExportError(f"render: {exc}") from None
     return Rendering(rgba, triangle, bary, depth)
+
+
+def _srgb8(linear: Sequence[float]) -> list[int]:
+    out = []
+    for value in linear:
+        c = min(max(float(value), 0.0), 1.0)
+        s = c * 12.92 if c <= 0.0031308 else 1.055 * c ** (1 / 2.4) - 0.055
+        out.append(round(s * 255))
+    return out
+
+
+def eye_mesh(
+    eyes: Mapping[str, Any], colours: Mapping[str, Sequence[float]]
+) -> tuple[
+    NDArray[np.float32],
+    NDArray[np.uint32],
+    NDArray[np.float32],
+    NDArray[np.float32],
+    NDArray[np.uint8],
+]:
+    """All eye parts as one mesh whose UVs put each part (sclera, iris, pupil) on its own
+    texel of a 3×1 texture of their linear colours, so the eyes render in one pass.
+    Returns positions, triangles, normals, UVs and the texture."""
+    parts = ("sclera", "iris", "pupil")
+    verts, faces, normals, uvs = [], [], [], []
+    offset = 0
+    for name, eye in eyes.items():
+        k = parts.index(name.split("_")[1])
+        n = len(eye.vertices)
+        verts.append(np.asarray(eye.vertices, np.float32))
+        normals.append(np.asarray(eye.normals, np.float32))
+        faces.append(np.asarray(eye.faces, np.int64) + offset)
+        uvs.append(np.tile(np.array([(k + 0.5) / 3, 0.5], np.float32), (n, 1)))
+        offset += n
+    texture = np.array([[_srgb8(colours[p][:3]) for p in parts]], np.uint8)
+    return (
+        np.concatenate(verts),
+        np.concatenate(faces).astype(np.uint32),
+        np.concatenate(normals),
+        np.concatenate(uvs),
+        texture,
+    )
+
+
+def render(
+    model: Any,
+    camera: CameraLike,
+    *,
+    size: tuple[int, int] | None = None,
+    weights: Mapping[str, float] | None = None,
+    lit: bool = False,
+    supersample: int = 2,
+) -> Rendering:
+    """Render a :class:`~facesdk.FaceModel` (skin with its texture, and the eyes) as
+    ``camera`` sees it; RGBA with a transparent background, and the skin's visibility
+    buffer.
+
+    Parameters
+    ----------
+    model
+        A FaceModel; untextured skin gets the generic skin colour.
+    camera
+        A reconstruction's view or a :class:`Camera`.
+    size
+        (width, height) of the output, keeping the camera's aspect; default its own.
+    weights
+        Morph-target weights by name (the model's ``targets``), for expressions.
+    lit
+        Shade with the default lights. Off by default: a texture from photos already
+        holds the light the photos were taken in.
+    """
+    from .head import EYE_COLOURS, SKIN  # noqa: PLC0415
+
+    g = model.geometry
+    positions = np.asarray(g.vertices, np.float32)
+    if weights:
+        targets = getattr(model, "targets", {}) or {}
+        unknown = sorted(set(weights) - set(targets))
+        if unknown:
+            raise ExportError(f"weights: the model has no morph targets {unknown}")
+        positions = positions + sum(
+            float(w) * np.asarray(targets[name], np.float32) for name, w in weights.items()
+        )
+    shading: dict[str, Any] = (
+        {"specular": 0.05} if lit else {"specular": 0.0, "ambient": 1.0, "lights": []}
+    )
+    texture = getattr(model, "texture", None)
+    skin = render_mesh(
+        positions,
+        g.faces,
+        camera,
+        size=size,
+        normals=g.normals,
+        uvs=g.uvs,
+        texture=None if texture is None else texture.image,
+        color=(1.0, 1.0, 1.0) if texture is not None else SKIN[:3],
+        supersample=supersample,
+        **shading,
+    )
+    if not getattr(model, "eyes", None):
+        return skin
+    colours = dict(EYE_COLOURS)
+    if texture is not None and texture.iris_colour is not None:
+        colours["iris"] = (*texture.iris_colour, 1.0)
+    ev, ef, en, euv, etex = eye_mesh(model.eyes, colours)
+    eyes = render_mesh(
+        ev,
+        ef,
+        camera,
+        size=size,
+        normals=en,
+        uvs=euv,
+        texture=etex,
+        supersample=supersample,
+        **shading,
+    )
+    nearer = eyes.depth < skin.depth
+    rgba = skin.rgba.copy()
+    rgba[nearer] = eyes.rgba[nearer]
+    # Where the eyes' edge pixels are partly covered, keep the skin behind them.
+    edge = (eyes.rgba[..., 3] > 0) & ~nearer & (skin.rgba[..., 3] == 0)
+    rgba[edge] = eyes.rgba[edge]
+    return Rendering(rgba, skin.triangle, skin.barycentric, np.minimum(skin.depth, eyes.depth))

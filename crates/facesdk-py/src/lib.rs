@@ -785,6 +785,106 @@ fn render_mesh<'py>(
     ))
 }
 
+type SampleOut<'py> = (Bound<'py, PyArray2<f32>>, Bound<'py, PyArray1<f32>>);
+
+/// Visibility, viewing-angle weight and linear colour of every texel in one photo.
+#[pyfunction]
+#[pyo3(signature = (
+    positions, normals, corners, barycentric, hidden_spheres, rotation, translation,
+    focal_px, width, height, depth, depth_scale, photo, *, grazing_cos, full_cos,
+    view_angle, tolerance
+))]
+#[allow(clippy::too_many_arguments)]
+fn sample_texels<'py>(
+    py: Python<'py>,
+    positions: PyReadonlyArray2<'py, f32>,
+    normals: PyReadonlyArray2<'py, f32>,
+    corners: PyReadonlyArray2<'py, u32>,
+    barycentric: PyReadonlyArray2<'py, f32>,
+    hidden_spheres: PyReadonlyArray2<'py, f32>,
+    rotation: PyReadonlyArray2<'py, f32>,
+    translation: [f32; 3],
+    focal_px: f32,
+    width: u32,
+    height: u32,
+    depth: PyReadonlyArray2<'py, f32>,
+    depth_scale: f32,
+    photo: PyReadonlyArray3<'py, u8>,
+    grazing_cos: f32,
+    full_cos: f32,
+    view_angle: bool,
+    tolerance: f32,
+) -> PyResult<SampleOut<'py>> {
+    let bad = |e: String| ExportInputError::new_err(e);
+    let pos: &[[f32; 3]] = bytemuck::cast_slice(contiguous(&positions, "positions", 3)?);
+    let nrm: &[[f32; 3]] = bytemuck::cast_slice(contiguous(&normals, "normals", 3)?);
+    let cor: &[[u32; 3]] = bytemuck::cast_slice(contiguous(&corners, "corners", 3)?);
+    let bar: &[[f32; 2]] = bytemuck::cast_slice(contiguous(&barycentric, "barycentric", 2)?);
+    let sph: &[[f32; 4]] = bytemuck::cast_slice(contiguous(&hidden_spheres, "hidden_spheres", 4)?);
+    let r = rotation.as_array();
+    if r.shape() != [3, 3] {
+        return Err(bad("rotation: expected shape (3, 3)".into()));
+    }
+    let rot = glam::Mat3::from_cols_array_2d(&[
+        [r[[0, 0]], r[[1, 0]], r[[2, 0]]],
+        [r[[0, 1]], r[[1, 1]], r[[2, 1]]],
+        [r[[0, 2]], r[[1, 2]], r[[2, 2]]],
+    ]);
+    let dshape = depth.shape();
+    let dmap = depth
+        .as_slice()
+        .map_err(|_| bad("depth: must be C-contiguous".into()))?;
+    let pshape = photo.shape();
+    if pshape[2] != 3 {
+        return Err(bad(format!("photo: expected (h, w, 3), got {pshape:?}")));
+    }
+    let pixels = photo
+        .as_slice()
+        .map_err(|_| bad("photo: must be C-contiguous".into()))?;
+    let texels = facesdk_render::Texels {
+        positions: pos,
+        normals: nrm,
+        corners: cor,
+        barycentric: bar,
+        hidden_spheres: sph,
+    };
+    let camera = facesdk_render::Camera {
+        rotation: rot,
+        translation: glam::Vec3::from_array(translation),
+        focal_px,
+        width,
+        height,
+    };
+    let depth_map = facesdk_render::DepthMap {
+        depth: dmap,
+        width: dshape[1] as u32,
+        height: dshape[0] as u32,
+        scale: depth_scale,
+    };
+    let image = facesdk_render::Photo {
+        pixels,
+        width: pshape[1] as u32,
+        height: pshape[0] as u32,
+    };
+    let options = facesdk_render::SampleOptions {
+        grazing_cos,
+        full_cos,
+        view_angle,
+        tolerance,
+    };
+    let out = py
+        .detach(|| facesdk_render::sample_texels(&texels, &camera, &depth_map, &image, &options))
+        .map_err(|e| bad(e.to_string()))?;
+    let n = out.weight.len();
+    let colour: Vec<f32> = out.colour.iter().flatten().copied().collect();
+    Ok((
+        Array2::from_shape_vec((n, 3), colour)
+            .map_err(|e| bad(e.to_string()))?
+            .into_pyarray(py),
+        Array1::from_vec(out.weight).into_pyarray(py),
+    ))
+}
+
 /// The native core of facesdk.
 #[pymodule]
 fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
@@ -794,6 +894,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("ExportInputError", m.py().get_type::<ExportInputError>())?;
     m.add_function(wrap_pyfunction!(write_glb, m)?)?;
     m.add_function(wrap_pyfunction!(render_mesh, m)?)?;
+    m.add_function(wrap_pyfunction!(sample_texels, m)?)?;
     m.add_function(wrap_pyfunction!(control_normals, m)?)?;
     m.add_function(wrap_pyfunction!(attach, m)?)?;
     m.add_function(wrap_pyfunction!(deform, m)?)?;

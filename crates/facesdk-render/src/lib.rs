@@ -11,7 +11,9 @@
 //! model is always in front of its cameras.
 
 mod raster;
+mod sample;
 
 pub use raster::{
     render, Camera, Light, Material, RenderError, RenderMesh, RenderOptions, Rendered, Texture,
 };
+pub use sample::{sample_texels, DepthMap, Photo, SampleOptions, Samples, Texels};

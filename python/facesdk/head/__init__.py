@@ -96,9 +96,14 @@ def skin_and_eye_meshes(
     geometry: SurfaceMesh,
     eyes: dict[str, SurfaceMesh],
     landmarks: dict[str, tuple[float, float, float]] | dict[str, NDArray[np.float64]],
+    *,
+    textured: bool = False,
+    iris: tuple[float, float, float, float] | None = None,
 ) -> list[GltfMesh]:
     """The skin (landmarks and region names in its node's extras) and the eye parts, as
-    meshes for :func:`facesdk.write_glb`; shared by the generic head and a FaceModel."""
+    meshes for :func:`facesdk.write_glb`; shared by the generic head and a FaceModel.
+    ``textured`` puts the GLB's texture on the skin; ``iris`` is the irises' linear
+    RGBA colour (default :data:`EYE_COLOURS`)."""
     marks = {n: [round(float(c), 7) for c in landmarks[n]] for n in LANDMARKS}
     meshes = [
         GltfMesh(
@@ -107,7 +112,8 @@ def skin_and_eye_meshes(
             geometry.faces,
             normals=geometry.normals,
             uvs=geometry.uvs,
-            color=SKIN,
+            color=(1.0, 1.0, 1.0, 1.0) if textured else SKIN,
+            textured=textured,
             extras={"facesdk": {"landmarks": marks, "regions": list(REGIONS)}},
         )
     ]
@@ -118,7 +124,9 @@ def skin_and_eye_meshes(
                 eye.vertices,
                 eye.faces,
                 normals=eye.normals,
-                color=EYE_COLOURS[name.split("_")[1]],
+                color=iris
+                if iris is not None and name.endswith("iris")
+                else EYE_COLOURS[name.split("_")[1]],
             )
         )
     return meshes

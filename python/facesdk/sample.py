@@ -1,0 +1,260 @@
+"""The sample subject's photos: a synthetic person with a procedural skin, photographed.
+
+:func:`photographed_subject` takes a :func:`~facesdk.synthetic.synthetic_subject` (the
+known landmarks, cameras and marks), adapts the generic head to its true landmarks,
+paints it with a procedural skin (tone and its slow variation, cheeks, lips, brows,
+freckles, short hair, fine grain; iris colour) and renders it from the five cameras, as
+a phone would take the photos: a room light fixed to the head, a plain background, and
+a slightly different exposure and white balance per photo. The result is what the demo
+and the texture tests start from, with the true texture to compare against.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from .adapt import adapt
+from .head import EYE_COLOURS, generic_head
+from .model import FaceModel
+from .render import Camera, eye_mesh, render_mesh
+from .synthetic import SyntheticSubject, synthetic_subject
+from .texture import _push_pull, _uv_raster, linear_to_srgb, srgb_to_linear
+
+__all__ = ["PhotographedSubject", "photographed_subject", "procedural_skin"]
+
+F32 = NDArray[np.float32]
+
+#: Linear-RGB skin tones from light to dark (sRGB about #f1c7a9, #e0ac8a, #c68863,
+#: #a0663f, #6f4429).
+_TONES = np.array(
+    [
+        [0.88, 0.57, 0.40],
+        [0.75, 0.41, 0.25],
+        [0.56, 0.25, 0.12],
+        [0.35, 0.13, 0.05],
+        [0.16, 0.06, 0.02],
+    ]
+)
+_IRIS = np.array([[0.12, 0.06, 0.02], [0.05, 0.12, 0.22], [0.08, 0.13, 0.05], [0.20, 0.11, 0.04]])
+
+
+@dataclass(frozen=True, eq=False)
+class PhotographedSubject:
+    """A synthetic person, their photos and the truth behind them.
+
+    Attributes
+    ----------
+    subject : SyntheticSubject
+        True landmarks, cameras and the marks document.
+    model : FaceModel
+        The true head (the generic head adapted to the true landmarks), textured.
+    texture : (S, S, 3) uint8
+        The true skin texture (sRGB), in the head's UV layout.
+    iris : (3,) float
+        The true iris colour (linear RGB).
+    photos : dict of str to (h, w, 3) uint8
+        RGB photos by view name.
+    exposure : dict of str to (3,) float
+        Each photo's exposure and white-balance gain (linear light).
+    """
+
+    subject: SyntheticSubject
+    model: FaceModel
+    texture: NDArray[np.uint8]
+    iris: NDArray[np.float64]
+    photos: dict[str, NDArray[np.uint8]]
+    exposure: dict[str, NDArray[np.float64]]
+
+
+def _gauss(d2: F32, sigma: float) -> F32:
+    out: F32 = np.exp(-0.5 * d2 / sigma**2).astype(np.float32)
+    return out
+
+
+def procedural_skin(rng: np.random.Generator, *, size: int = 1024) -> tuple[F32, F32]:
+    """A procedural skin texture (linear RGB, (size, size, 3)) in the generic head's UV
+    layout, and its iris colour; painted on the generic head's surface points (mm)."""
+    head = generic_head()
+    g = head.geometry
+    tri_map, bary = _uv_raster(g.uvs, g.faces, size)
+    covered = tri_map >= 0
+    rows, cols = np.nonzero(covered)
+    corner = g.faces[tri_map[rows, cols]].astype(np.int64)
+    b = bary[rows, cols]
+    v = g.vertices.astype(np.float32) * 1000.0
+    p = (
+        (1 - b[:, :1] - b[:, 1:]) * v[corner[:, 0]]
+        + b[:, :1] * v[corner[:, 1]]
+        + b[:, 1:] * v[corner[:, 2]]
+    )
+    x, y, z = p[:, 0], p[:, 1], p[:, 2]
+    marks = {n: np.asarray(lm.position) * 1000.0 for n, lm in head.landmarks.items()}
+
+    tone = _TONES[rng.integers(len(_TONES))] * rng.uniform(0.9, 1.1, 3)
+    colour = np.tile(tone.astype(np.float32), (len(p), 1))
+    # Slow variation of tone over the head (a few random waves, ±6 %).
+    wave = np.zeros(len(p), np.float32)
+    for _ in range(6):
+        k = rng.normal(0, 1, 3)
+        k *= rng.uniform(0.02, 0.06) / np.linalg.norm(k)
+        wave += np.sin(p @ k.astype(np.float32) + rng.uniform(0, 2 * np.pi)).astype(np.float32)
+    colour *= (1 + 0.025 * wave)[:, None]
+    # Cheeks: a red flush.
+    for side in ("right", "left"):
+        c = marks[f"{side}_pupil"] + np.array([0.0, -32.0, -8.0])
+        flush = _gauss(np.sum((p - c) ** 2, axis=1), 14.0) * rng.uniform(0.15, 0.3)
+        colour *= 1 - flush[:, None] * np.array([0.0, 0.35, 0.3], np.float32)
+    # Lips: redder and darker, in an ellipse around the mouth line.
+    lip = marks["lip_center"]
+    half_width = abs(marks["left_lip_corner"][0] - marks["right_lip_corner"][0]) / 2
+    r2 = (x / half_width) ** 2 + ((y - lip[1]) / 7.5) ** 2
+    lips = (_smoothstep_desc(r2, 0.75, 1.1) * (z > lip[2] - 20)).astype(np.float32)
+    lip_colour = np.array([0.45, 0.10, 0.10], np.float32) * rng.uniform(0.7, 1.1)
+    colour = colour * (1 - lips[:, None]) + lip_colour * lips[:, None]
+    # Brows: hair strokes along an arc above each eye.
+    hair = np.array([0.035, 0.022, 0.012], np.float32) * rng.uniform(0.5, 3.0)
+    for side, sign in (("right", -1.0), ("left", 1.0)):
+        inner = marks[f"{side}_eyebrow_inner"]
+        t = (x - inner[0]) * sign  # from the inner end outwards
+        arc = inner[1] + 3.0 + 5.0 * np.sin(np.clip(t / 48.0, 0, 1) * np.pi) - 0.08 * t
+        band = (
+            _gauss((y - arc) ** 2, 3.0)
+            * (t > -2)
+            * (t < 50)
+            * (z > inner[2] - 40)
+            * _smoothstep_desc(t, 38.0, 50.0)
+        )
+        strokes = 0.6 + 0.4 * np.sin(t * 2.1 + y * 1.3 + rng.uniform(0, 6)) ** 2
+        dens = np.clip(band * strokes * 1.3, 0, 1).astype(np.float32)
+        colour = colour * (1 - dens[:, None]) + hair * dens[:, None]
+    # Freckles on the nose and cheeks (each evaluated near its centre only).
+    nose = marks["nose_tip"]
+    by_x = np.argsort(x)
+    xs = x[by_x]
+    shade = np.ones(len(p), np.float32)
+    for _ in range(int(rng.integers(60, 220))):
+        c = nose + np.array([rng.normal(0, 28), rng.normal(10, 14), 0.0])
+        c[2] = nose[2] - 8 - 0.012 * (c[0] ** 2)
+        radius = rng.uniform(0.5, 1.2)
+        lo, hi = np.searchsorted(xs, [c[0] - 4 * radius, c[0] + 4 * radius])
+        near = by_x[lo:hi]
+        spot = _gauss(np.sum((p[near] - c) ** 2, axis=1), radius) * rng.uniform(0.2, 0.45)
+        shade[near] *= 1 - spot
+    colour *= 1 - (1 - shade)[:, None] * np.array([0.8, 1.0, 1.1], np.float32) * 0.45
+    # Short hair on the scalp above a hairline.
+    hairline = 60.0 + 10.0 * np.cos(np.arctan2(x, z - marks["nose_tip"][2] + 90) * 2)
+    scalp = _smoothstep_asc(y - hairline, -4.0, 6.0).astype(np.float32)
+    grain = 0.8 + 0.2 * np.sin(x * 1.1 + y * 0.7) * np.sin(y * 1.3 - z * 0.9)
+    colour = (
+        colour * (1 - scalp[:, None]) + (hair * grain[:, None]).astype(np.float32) * scalp[:, None]
+    )
+    # Fine grain everywhere (pores): ±4 % at about 3 mm.
+    fine = (
+        np.sin(x * 2.1 + np.sin(y * 1.7)) * np.sin(y * 2.3 + np.sin(z * 1.9)) * np.sin(z * 1.7 + x)
+    )
+    colour *= (1 + 0.04 * fine)[:, None].astype(np.float32)
+
+    image = np.zeros((size, size, 3), np.float32)
+    image[rows, cols] = np.clip(colour, 0.0, 1.0)
+    image = _push_pull(image, covered.astype(np.float32))
+    iris = (_IRIS[rng.integers(len(_IRIS))] * rng.uniform(0.8, 1.2, 3)).astype(np.float32)
+    return image, iris
+
+
+def _smoothstep_desc(x: NDArray[np.floating], lo: float, hi: float) -> NDArray[np.float32]:
+    t = np.clip((x - lo) / (hi - lo), 0.0, 1.0)
+    out: NDArray[np.float32] = (1 - t * t * (3 - 2 * t)).astype(np.float32)
+    return out
+
+
+def _smoothstep_asc(x: NDArray[np.floating], lo: float, hi: float) -> NDArray[np.float32]:
+    return 1 - _smoothstep_desc(x, lo, hi)
+
+
+def photographed_subject(
+    seed: int,
+    *,
+    image_size: tuple[int, int] = (1512, 2016),
+    texture_size: int = 1024,
+    noise_px: float = 1.0,
+    exposure_spread: float = 0.1,
+    distance_m: tuple[float, float] = (0.3, 0.55),
+    lit: bool = True,
+) -> PhotographedSubject:
+    """A synthetic person and their five photos (RGB), reproducible from ``seed``.
+
+    ``image_size`` is (width, height) of the photos; the marks are projected at that
+    size, from cameras ``distance_m`` from the head (arm's length). With ``lit=False``
+    the photos show the skin's own colours (no shading), as tests of the texture step
+    against the known texture need. ``exposure_spread`` is the standard deviation of
+    each photo's exposure gain (and a third of it for each channel's white balance).
+    """
+    subject = synthetic_subject(
+        seed, noise_px=noise_px, image_size=image_size, distance_m=distance_m
+    )
+    rng = np.random.default_rng([seed, 7])
+    truth = adapt(subject.points)
+    skin, iris = procedural_skin(rng, size=texture_size)
+    texture = np.round(linear_to_srgb(skin) * 255).astype(np.uint8)
+    eyes_colour: dict[str, tuple[float, ...]] = dict(EYE_COLOURS)
+    eyes_colour["iris"] = (float(iris[0]), float(iris[1]), float(iris[2]), 1.0)
+    ev, ef, en, euv, eye_texture = eye_mesh(truth.eyes, eyes_colour)
+    photos: dict[str, NDArray[np.uint8]] = {}
+    exposure: dict[str, NDArray[np.float64]] = {}
+    # A room light fixed to the head: above and in front, a little to the left (the
+    # renderer takes the direction the light travels, in the camera frame).
+    key = -np.array([0.25, 0.6, 1.0])
+    key /= np.linalg.norm(key)
+    background = np.array([0.55, 0.58, 0.62]) * rng.uniform(0.6, 1.1)
+    for cam in subject.cameras:
+        view = Camera(cam.rotation, cam.translation, cam.focal_px, cam.width, cam.height)
+        light = (cam.rotation @ key, 0.35 if lit else 0.0)
+        ambient = 0.75 if lit else 1.0
+        layers = [
+            render_mesh(
+                truth.geometry.vertices,
+                truth.geometry.faces,
+                view,
+                normals=truth.geometry.normals,
+                uvs=truth.geometry.uvs,
+                texture=texture,
+                specular=0.0,
+                ambient=ambient,
+                lights=[light],
+            )
+        ]
+        layers.append(
+            render_mesh(
+                ev,
+                ef,
+                view,
+                normals=en,
+                uvs=euv,
+                texture=eye_texture,
+                specular=0.3,
+                ambient=ambient,
+                lights=[light],
+            )
+        )
+        image = np.zeros((cam.height, cam.width, 3), np.float32)
+        depth = np.full((cam.height, cam.width), np.inf, np.float32)
+        alpha = np.zeros((cam.height, cam.width), np.float32)
+        for layer in layers:
+            nearer = layer.depth < depth
+            rgb = layer.rgba[..., :3].astype(np.float32) / 255.0
+            a = layer.rgba[..., 3].astype(np.float32) / 255.0
+            image[nearer] = rgb[nearer]
+            alpha[nearer] = np.maximum(alpha[nearer], a[nearer])
+            depth[nearer] = layer.depth[nearer]
+        gain = rng.normal(1.0, exposure_spread) * rng.normal(1.0, exposure_spread / 3, 3)
+        gain = np.clip(gain, 0.6, 1.5)
+        exposure[cam.view] = gain
+        lin = np.clip(srgb_to_linear(image) * gain.astype(np.float32), 0, 1)
+        bg = np.asarray(background, np.float32)
+        lin = lin * alpha[..., None] + bg * (1 - alpha[..., None])
+        photos[cam.view] = np.round(linear_to_srgb(lin) * 255).astype(np.uint8)
+    model = truth
+    return PhotographedSubject(subject, model, texture, iris.astype(np.float64), photos, exposure)

@@ -1,0 +1,622 @@
+"""The texture image from the five photos (Erdem, §2.5).
+
+:func:`build_texture` fills one image in the head's UV layout. Every texel is a point of
+the adapted skin; it takes its colour from the photos that see it (a depth test
+against the skin as each photo's reconstructed camera saw it):
+
+- **Regions (the paper).** The skin's triangles form five disjoint regions (front,
+  forehead, chin, right, left); inside a region a texel's colour comes from that
+  region's photo alone. Boundary triangles, next to a neighbouring region, blend the two
+  regions' photos, with a weight that runs smoothly from one region's photo to the
+  other's across the band (harmonic interpolation between the band's edges), so the
+  colour changes smoothly along the border. The blend is done on the surface, each
+  texel's 3-D point projected into both photos.
+- **Viewing angle.** A photo's weight fades as it sees the surface at a grazing angle,
+  and a texel its region's photo cannot see (hidden, or at a grazing angle) takes the
+  photos that see it best.
+- **Exposure and white balance.** A gain per photo and colour channel, from the
+  texels two photos both see well, brings all photos to the front photo's exposure
+  (least squares with a prior towards unit gains, in linear light).
+- **Multi-band blending.** Across the blend bands, low frequencies mix over a wide band
+  and fine detail over a narrow one (Laplacian pyramids, Burt & Adelson 1983).
+- **Inpainting.** Texels no photo sees (behind the ears, under the chin, the back of
+  the head) and the gutters between UV charts are filled from their neighbours
+  (push–pull over an image pyramid), so texture filtering never reaches background.
+- **Eyes.** The iris colour is sampled from the front photo around each pupil.
+
+Photos missing for some regions are a documented fallback: their texels take the
+photos that see them best. A photo whose camera sees nothing of the head, a texture
+size that is not a power of two, or a photo whose size does not match its camera
+raises :class:`~facesdk.errors.TextureError`.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import time
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import cv2
+import numpy as np
+from numpy.typing import NDArray
+
+from . import _core
+from .errors import TextureError
+from .head import REGIONS
+from .render import Camera, CameraLike, render_mesh
+
+__all__ = ["Texture", "build_texture", "linear_to_srgb", "srgb_to_linear"]
+
+F32 = NDArray[np.float32]
+
+#: Photos whose viewing angle is closer than this to the surface's tangent get no weight.
+GRAZING_COS = 0.15
+#: Above this cosine a photo gets its full weight.
+FULL_COS = 0.5
+#: Depth tolerance of the visibility test, in metres, plus two depth-map pixels'
+#: footprint at the surface's slope.
+DEPTH_TOLERANCE_M = 1.0e-3
+#: Side of the depth maps of the visibility test (pixels, long side).
+DEPTH_MAP_PX = 1024
+#: Iris radius on the eyeball (metres; the human iris is about 11.8 mm across).
+IRIS_RADIUS_M = 5.9e-3
+
+
+def srgb_to_linear(c: NDArray[Any]) -> F32:
+    """sRGB values in [0, 1] to linear light (IEC 61966-2-1)."""
+    c = np.asarray(c, dtype=np.float32)
+    out: F32 = np.where(c <= 0.04045, c / 12.92, ((c + 0.055) / 1.055) ** 2.4).astype(np.float32)
+    return out
+
+
+def linear_to_srgb(c: NDArray[Any]) -> F32:
+    """Linear light in [0, 1] to sRGB values (IEC 61966-2-1)."""
+    c = np.clip(np.asarray(c, dtype=np.float32), 0.0, 1.0)
+    out: F32 = np.where(c <= 0.0031308, c * 12.92, 1.055 * np.power(c, 1 / 2.4) - 0.055).astype(
+        np.float32
+    )
+    return out
+
+
+@dataclass(frozen=True, eq=False)
+class Texture:
+    """The texture image and how it was made.
+
+    Attributes
+    ----------
+    image : (S, S, 3) uint8
+        sRGB, in the skin's UV layout (glTF convention: row 0 is v = 0).
+    seen : (S, S) bool
+        Texels of the skin that at least one photo sees (the rest is inpainted).
+    source : (S, S) int8
+        Per texel, the index in :attr:`views` of the photo with the largest weight
+        (−1 where no photo sees it or outside the skin).
+    views : tuple of str
+        The photos used, in order.
+    gains : (n_views, 3) float
+        Exposure and white-balance gain of each photo (linear light; front = 1).
+    iris_colour : (3,) float or None
+        Linear RGB of the irises in the front photo, if it shows them.
+    timings : dict of str to float
+        Seconds per step.
+    """
+
+    image: NDArray[np.uint8]
+    seen: NDArray[np.bool_]
+    source: NDArray[np.int8]
+    views: tuple[str, ...]
+    gains: NDArray[np.float64]
+    iris_colour: NDArray[np.float64] | None
+    timings: dict[str, float] = field(default_factory=dict)
+
+    @property
+    def size(self) -> int:
+        """Side of the image in texels."""
+        return int(self.image.shape[0])
+
+    def png_bytes(self) -> bytes:
+        """The image as PNG."""
+        ok, data = cv2.imencode(".png", cv2.cvtColor(self.image, cv2.COLOR_RGB2BGR))
+        if not ok:  # pragma: no cover - OpenCV encodes any uint8 image
+            raise TextureError("the texture could not be encoded as PNG")
+        return bytes(data.tobytes())
+
+    def jpeg_bytes(self, quality: int = 92) -> bytes:
+        """The image as JPEG (smaller files for messaging)."""
+        ok, data = cv2.imencode(
+            ".jpg",
+            cv2.cvtColor(self.image, cv2.COLOR_RGB2BGR),
+            [cv2.IMWRITE_JPEG_QUALITY, int(quality)],
+        )
+        if not ok:  # pragma: no cover
+            raise TextureError("the texture could not be encoded as JPEG")
+        return bytes(data.tobytes())
+
+
+# ---------------------------------------------------------------------------------------
+# Surface points of the texels
+
+
+def _uv_raster(
+    uvs: NDArray[np.float32], faces: NDArray[np.uint32], size: int
+) -> tuple[NDArray[np.int32], F32]:
+    """Triangle and barycentric weights at every texel centre of the UV layout.
+
+    Drawn by the renderer with a camera looking at the UV plane: vertex (u, v) at
+    (u − ½, v − ½, 1), focal length ``size``, so texel (row, col) centres map to
+    ``u = (col + ½) / size`` and ``v = (row + ½) / size``.
+    """
+    flat = np.column_stack([uvs[:, 0] - 0.5, uvs[:, 1] - 0.5, np.ones(len(uvs))])
+    cam = Camera(np.eye(3), np.zeros(3), float(size), size, size)
+    out = render_mesh(flat, faces, cam, supersample=1, cull_back_faces=False, specular=0.0)
+    return out.triangle, out.barycentric
+
+
+def _region_weights(
+    faces: NDArray[np.int64], regions: NDArray[np.uint8], n: int, rings: int
+) -> F32:
+    """Per vertex, the weight of each region's photo (n, 5), summing to 1.
+
+    Each vertex starts with the share of its triangles in each region; ``rings``
+    rounds of averaging with its neighbours spread the weights over a band about
+    ``rings`` triangles wide on each side of a border, where they run smoothly from one
+    region's photo to the other's. Farther from a border the weight of the region's
+    own photo stays exactly 1.
+    """
+    k = len(REGIONS)
+    value = np.zeros((n, k))
+    count = np.zeros(n)
+    for c in range(3):
+        np.add.at(value, (faces[:, c], regions), 1.0)
+        np.add.at(count, faces[:, c], 1.0)
+    value /= np.maximum(count, 1.0)[:, None]
+    edges = np.unique(
+        np.sort(np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]]), axis=1),
+        axis=0,
+    )
+    a, b = edges[:, 0], edges[:, 1]
+    degree = np.bincount(a, minlength=n) + np.bincount(b, minlength=n)
+    for _ in range(rings):
+        acc = value.copy()
+        np.add.at(acc, a, value[b])
+        np.add.at(acc, b, value[a])
+        value = acc / (1.0 + degree)[:, None]
+    out: F32 = value.astype(np.float32)
+    return out
+
+
+# ---------------------------------------------------------------------------------------
+# Pyramids
+
+
+def _push_pull(image: F32, weight: F32, levels: int = 12) -> F32:
+    """Fill texels of zero weight from their weighted neighbours, coarse to fine."""
+    if image.ndim == 2:
+        image = image[..., None]
+    stack: list[tuple[F32, F32]] = []
+    img: F32 = (image * weight[..., None]).astype(np.float32)
+    w: F32 = weight.astype(np.float32)
+    for _ in range(levels):
+        stack.append((img, w))
+        if min(w.shape) <= 1:
+            break
+        h, wd = w.shape
+        half = ((wd + 1) // 2, (h + 1) // 2)
+        img = np.asarray(cv2.resize(img, half, interpolation=cv2.INTER_AREA), np.float32)
+        if img.ndim == 2:
+            img = img[..., None]
+        w = np.asarray(cv2.resize(w, half, interpolation=cv2.INTER_AREA), np.float32)
+    img_c, w_c = stack[-1]
+    filled = img_c / np.maximum(w_c, 1e-12)[..., None]
+    for img_l, w_l in reversed(stack[:-1]):
+        h, wd = w_l.shape
+        up = cv2.resize(filled, (wd, h), interpolation=cv2.INTER_LINEAR)
+        if up.ndim == 2:
+            up = up[..., None]
+        known = img_l / np.maximum(w_l, 1e-12)[..., None]
+        alpha = np.clip(w_l * 4.0, 0.0, 1.0)[..., None]
+        filled = alpha * known + (1 - alpha) * up
+    out: F32 = filled.astype(np.float32)
+    return out
+
+
+# ---------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True, eq=False)
+class _Layout:
+    """The texels of a UV layout: where they are on the surface and their regions."""
+
+    rows: NDArray[np.int64]
+    cols: NDArray[np.int64]
+    corner: NDArray[np.uint32]
+    bary: F32
+    region_weights: F32
+
+
+_LAYOUTS: dict[tuple[bytes, int, int], _Layout] = {}
+
+
+def _layout(
+    uvs: F32, faces: NDArray[np.uint32], regions: NDArray[np.uint8], size: int, rings: int
+) -> _Layout:
+    """The texel layout of a UV layout, kept for the process (every model adapted from
+    one generic head shares it)."""
+    key = (
+        hashlib.sha256(uvs.tobytes() + faces.tobytes() + regions.tobytes()).digest(),
+        size,
+        rings,
+    )
+    cached = _LAYOUTS.get(key)
+    if cached is not None:
+        return cached
+    tri_map, bary_map = _uv_raster(uvs, faces, size)
+    rows, cols = np.nonzero(tri_map >= 0)
+    tri = tri_map[rows, cols]
+    corner = np.ascontiguousarray(faces[tri], dtype=np.uint32)
+    bary = np.ascontiguousarray(bary_map[rows, cols], dtype=np.float32)
+    per_vertex = _region_weights(faces.astype(np.int64), regions.astype(np.int64), len(uvs), rings)
+    w0 = (1.0 - bary[:, 0] - bary[:, 1])[:, None]
+    c = corner.astype(np.int64)
+    region_weights = (
+        w0 * per_vertex[c[:, 0]]
+        + bary[:, :1] * per_vertex[c[:, 1]]
+        + bary[:, 1:] * per_vertex[c[:, 2]]
+    ).astype(np.float32)
+    layout = _Layout(rows, cols, corner, bary, region_weights)
+    if len(_LAYOUTS) >= 4:
+        _LAYOUTS.pop(next(iter(_LAYOUTS)))
+    _LAYOUTS[key] = layout
+    return layout
+
+
+def _to_srgb8(linear: F32) -> NDArray[np.uint8]:
+    """Linear light to sRGB bytes, through a 4096-entry table."""
+    table = np.round(linear_to_srgb(np.linspace(0, 1, 4096)) * 255).astype(np.uint8)
+    index = np.clip(linear * 4095 + 0.5, 0, 4095).astype(np.int32)
+    out: NDArray[np.uint8] = table[index]
+    return out
+
+
+def _two_band(
+    sharp: F32,
+    colours: Sequence[F32],
+    weights: Sequence[F32],
+    seen: Sequence[F32],
+    rows: NDArray[np.int64],
+    cols: NDArray[np.int64],
+    size: int,
+    bands: int,
+) -> F32:
+    """Two-band blending: detail with the sharp weights, and the low frequencies
+    (below about 2^bands texels) with the weights low-passed alike, so seams in
+    exposure and shading spread over a wide band while detail stays sharp.
+
+    The low band of each photo and the low-passed weights live on a grid 2^(bands−2)
+    times coarser (box-averaged over the layout's texels, then blurred), so the result
+    is ``sharp − Σ_k w_k · low_k + Σ_k w̃_k low_k / Σ_k w̃_k``.
+    """
+    factor = 2 ** max(1, bands - 2)
+    small = size // factor
+    cells = small * small
+    sigma = 2.0
+    bins = (rows // factor) * small + cols // factor
+
+    def cell_low(values: F32 | None, mask: F32) -> NDArray[np.float64]:
+        # Box sums into the coarse grid, blurred: (cells, channels), mask last.
+        columns = [] if values is None else [values[:, c] * mask for c in range(values.shape[1])]
+        columns.append(mask)
+        out = np.empty((cells, len(columns)))
+        for i, col in enumerate(columns):
+            grid = np.bincount(bins, weights=col, minlength=cells).reshape(small, small)
+            out[:, i] = cv2.GaussianBlur(grid, (0, 0), sigma).ravel()
+        return out
+
+    coverage = cell_low(None, np.ones(len(sharp), np.float32))[:, 0]
+    blend = np.zeros((cells, 3))
+    norm = np.zeros(cells)
+    low_sharp = np.zeros((len(sharp), 3), np.float32)
+    for colour, weight, sees in zip(colours, weights, seen, strict=True):
+        ok = (sees > 0).astype(np.float32)
+        if not ok.any():
+            continue
+        c = cell_low(colour, ok)
+        low = c[:, :3] / np.maximum(c[:, 3:], 1e-9)  # the photo's low band where it sees
+        w = cell_low(None, weight)[:, 0] / np.maximum(coverage, 1e-9)
+        blend += w[:, None] * low
+        norm += w
+        low_sharp += weight[:, None] * low[bins].astype(np.float32)
+    blend /= np.maximum(norm, 1e-9)[:, None]
+    out: F32 = sharp - low_sharp + blend[bins].astype(np.float32)
+    return out
+
+
+def _fit_sphere(points: NDArray[np.float64]) -> tuple[NDArray[np.float64], float]:
+    """Least-squares sphere through points: |p|² = 2 c·p + (r² − |c|²)."""
+    a = np.column_stack([2 * points, np.ones(len(points))])
+    sol = np.linalg.lstsq(a, np.sum(points**2, axis=1), rcond=None)[0]
+    centre = sol[:3]
+    return centre, float(np.sqrt(max(sol[3] + centre @ centre, 0.0)))
+
+
+def _occluders(model: Any) -> tuple[F32, NDArray[np.uint32]]:
+    """Skin and eyeballs as one mesh, for the depth test."""
+    parts = [model.geometry, *getattr(model, "eyes", {}).values()]
+    offsets = np.cumsum([0] + [len(p.vertices) for p in parts])
+    v = np.concatenate([np.asarray(p.vertices, np.float32) for p in parts])
+    f = np.concatenate(
+        [np.asarray(p.faces, np.int64) + o for p, o in zip(parts, offsets[:-1], strict=True)]
+    )
+    return v, f.astype(np.uint32)
+
+
+def _gains(
+    colours: F32, weights: F32, reference: int, sigma_n: float = 0.02, sigma_g: float = 0.1
+) -> NDArray[np.float64]:
+    """Per-photo, per-channel gains from the texels pairs of photos both see well.
+
+    Minimises Σ_ij N_ij ((g_i Ī_ij − g_j Ī_ji)² / σ_n² + ((1 − g_i)² + (1 − g_j)²) /
+    σ_g²), where Ī_ij is photo i's mean linear colour over its overlap with photo j and
+    N_ij the overlap's share of texels (Brown & Lowe 2007), then divides by the
+    reference photo's gain so it keeps its exposure."""
+    n = colours.shape[1]
+    gains = np.ones((n, 3))
+    seen = weights > 0
+    total = max(int(seen.any(axis=1).sum()), 1)
+    for ch in range(3):
+        a = np.zeros((n, n))
+        rhs = np.zeros(n)
+        for i in range(n):
+            for j in range(i + 1, n):
+                both = seen[:, i] & seen[:, j]
+                if both.sum() < 50:
+                    continue
+                w = np.minimum(weights[both, i], weights[both, j]).astype(np.float64)
+                mi = float(np.average(colours[both, i, ch], weights=w))
+                mj = float(np.average(colours[both, j, ch], weights=w))
+                share = both.sum() / total
+                a[i, i] += share * (mi * mi / sigma_n**2 + 1 / sigma_g**2)
+                a[j, j] += share * (mj * mj / sigma_n**2 + 1 / sigma_g**2)
+                a[i, j] -= share * mi * mj / sigma_n**2
+                a[j, i] -= share * mi * mj / sigma_n**2
+                rhs[i] += share / sigma_g**2
+                rhs[j] += share / sigma_g**2
+        a += np.eye(n) * 1e-9
+        rhs += 1e-9
+        g = np.linalg.solve(a, rhs)
+        gains[:, ch] = g / g[reference] if g[reference] > 0 else g
+    return np.clip(gains, 0.25, 4.0)
+
+
+def _iris_colour(
+    photo: NDArray[np.uint8], view: CameraLike, pupils: Sequence[NDArray[Any]]
+) -> NDArray[np.float64] | None:
+    """Median linear colour of the iris ring around each pupil in ``photo``."""
+    h, w = photo.shape[:2]
+    scale = w / view.width
+    samples = []
+    for pupil in pupils:
+        cam = np.asarray(view.rotation) @ np.asarray(pupil) + np.asarray(view.translation)
+        if cam[2] <= 0:
+            continue
+        centre = (view.focal_px * cam[:2] / cam[2] + [view.width / 2, view.height / 2]) * scale
+        radius = view.focal_px * scale * IRIS_RADIUS_M / cam[2]
+        if radius < 2:
+            continue
+        yy, xx = np.mgrid[
+            int(centre[1] - radius) : int(centre[1] + radius) + 1,
+            int(centre[0] - radius) : int(centre[0] + radius) + 1,
+        ]
+        r = np.hypot(xx - centre[0], yy - centre[1]) / radius
+        ring = (r > 0.45) & (r < 0.85) & (xx >= 0) & (yy >= 0) & (xx < w) & (yy < h)
+        if ring.sum() < 4:
+            continue
+        samples.append(photo[yy[ring], xx[ring]].astype(np.float32) / 255.0)
+    if not samples:
+        return None
+    pixels = srgb_to_linear(np.concatenate(samples))
+    # Leave out glints: the brightest tenth.
+    grey = pixels.mean(axis=1)
+    keep = grey <= np.quantile(grey, 0.9)
+    colour: NDArray[np.float64] = np.median(pixels[keep], axis=0).astype(np.float64)
+    return colour
+
+
+def build_texture(
+    model: Any,
+    views: Sequence[CameraLike],
+    photos: Mapping[str, NDArray[np.uint8]],
+    *,
+    size: int = 2048,
+    gain_compensation: bool = True,
+    multiband: bool = True,
+    view_angle: bool = True,
+    bands: int = 5,
+    blend_rings: int = 4,
+) -> Texture:
+    """The texture of ``model`` from ``photos`` (§2.5 and the extensions above).
+
+    Parameters
+    ----------
+    model
+        A :class:`~facesdk.FaceModel` in the frame of ``views``.
+    views
+        The photos' cameras, such as ``Reconstruction.views``; each has a ``view`` name
+        (front, forehead, chin, right, left or any other) matched with ``photos``.
+    photos
+        RGB images (h, w, 3) uint8 by view name, at the cameras' size or any uniform
+        scale of it. Views without a photo are skipped.
+    size
+        Side of the texture, a power of two from 64 to 8192.
+    gain_compensation, multiband, view_angle
+        The extensions beyond the paper, each on by default.
+    bands
+        Pyramid levels of the multi-band blend.
+    blend_rings
+        Half-width of the region-pair blend bands, in triangles (the paper blends on the
+        boundary triangles alone, ``blend_rings=1``).
+
+    Raises
+    ------
+    TextureError
+        A bad size, a photo that does not match its camera, no photo at all, or a photo
+        whose camera sees nothing of the head.
+    """
+    timings: dict[str, float] = {}
+    t0 = time.perf_counter()
+    if not isinstance(size, int) or size < 64 or size > 8192 or size & (size - 1):
+        raise TextureError(f"size: must be a power of two from 64 to 8192, got {size!r}")
+    cams: list[tuple[str, CameraLike, NDArray[np.uint8]]] = []
+    for view in views:
+        name = str(getattr(view, "view", ""))
+        if name not in photos:
+            continue
+        photo = np.asarray(photos[name])
+        if photo.ndim != 3 or photo.shape[2] != 3 or photo.dtype != np.uint8:
+            raise TextureError(
+                f"photo {name!r}: expected an (h, w, 3) uint8 RGB image, "
+                f"got {photo.dtype} {photo.shape}"
+            )
+        h, w = photo.shape[:2]
+        if abs(w / view.width - h / view.height) > 0.01 * w / view.width:
+            raise TextureError(
+                f"photo {name!r}: {w}x{h} pixels do not match its camera's "
+                f"{view.width}x{view.height} (not a uniform scale)"
+            )
+        cams.append((name, view, photo))
+    unknown = sorted(set(photos) - {str(getattr(v, "view", "")) for v in views})
+    if unknown:
+        raise TextureError(f"photos {unknown}: no camera of that name in the reconstruction")
+    if not cams:
+        raise TextureError("no photo matches a camera of the reconstruction")
+
+    g = model.geometry
+    vertices = np.ascontiguousarray(g.vertices, dtype=np.float32)
+    normals = np.ascontiguousarray(g.normals, dtype=np.float32)
+    layout = _layout(
+        np.asarray(g.uvs, np.float32),
+        np.asarray(g.faces, np.uint32),
+        np.asarray(model.regions, np.uint8),
+        size,
+        blend_rings,
+    )
+    rows, cols = layout.rows, layout.cols
+    # Skin inside an eyeball (the eye openings) is never what a photo shows there.
+    spheres = []
+    for name, eye in getattr(model, "eyes", {}).items():
+        if name.endswith("sclera"):
+            centre, radius = _fit_sphere(np.asarray(eye.vertices, np.float64))
+            spheres.append([*centre, radius + 5e-4])
+    hidden = np.asarray(spheres, np.float32).reshape(-1, 4)
+    timings["surface"] = time.perf_counter() - t0
+
+    # Per photo: visibility, viewing angle and colour of every texel (native, parallel).
+    # The skin and the eyeballs hide the skin.
+    t1 = time.perf_counter()
+    occluder_v, occluder_f = _occluders(model)
+    n_views = len(cams)
+    n = len(rows)
+    colours: list[F32] = []
+    angle_w: list[F32] = []
+    for _, view, photo in cams:
+        # Depth test against what this camera saw, on a coarser depth map eroded so
+        # texels just behind a silhouette count as hidden.
+        scale = min(1.0, DEPTH_MAP_PX / max(view.width, view.height))
+        dw, dh = max(1, round(view.width * scale)), max(1, round(view.height * scale))
+        rotation = np.asarray(view.rotation, np.float64)
+        translation = np.asarray(view.translation, np.float64)
+        small = Camera(rotation, translation, view.focal_px * scale, dw, dh)
+        depth = render_mesh(occluder_v, occluder_f, small, supersample=1, specular=0.0).depth
+        depth = np.ascontiguousarray(cv2.erode(depth, np.ones((3, 3), np.uint8)))
+        colour, weight = _core.sample_texels(
+            vertices,
+            normals,
+            layout.corner,
+            layout.bary,
+            hidden,
+            np.ascontiguousarray(rotation, np.float32),
+            [float(c) for c in translation],
+            float(view.focal_px),
+            int(view.width),
+            int(view.height),
+            depth,
+            float(scale),
+            np.ascontiguousarray(photo),
+            grazing_cos=GRAZING_COS,
+            full_cos=FULL_COS,
+            view_angle=view_angle,
+            tolerance=DEPTH_TOLERANCE_M,
+        )
+        colours.append(colour)
+        angle_w.append(weight)
+    seen_any = np.zeros(n, bool)
+    for k, (name, _, _) in enumerate(cams):
+        sees = angle_w[k] > 0
+        if not sees.any():
+            raise TextureError(f"photo {name!r}: its camera sees nothing of the head")
+        seen_any |= sees
+    timings["sample"] = time.perf_counter() - t1
+
+    # Weights: the region's photo (region-pair blend on the boundary bands), times the
+    # viewing angle; texels their regions' photos cannot see take the best other views.
+    t2 = time.perf_counter()
+    names = [c[0] for c in cams]
+    weights = []
+    for k, name in enumerate(names):
+        region = (
+            layout.region_weights[:, REGIONS.index(name)]
+            if name in REGIONS
+            else np.zeros(n, np.float32)
+        )
+        weights.append(region * angle_w[k])
+    total = np.sum(weights, axis=0)
+    lacking = np.flatnonzero((total < 0.05) & seen_any)
+    mix = np.clip(total[lacking] / 0.05, 0.0, 1.0)
+    for k in range(n_views):
+        weights[k][lacking] = mix * weights[k][lacking] + (1 - mix) * angle_w[k][lacking] ** 4
+    total = np.maximum(np.sum(weights, axis=0), 1e-12)
+    for k in range(n_views):
+        weights[k] /= total
+    reference = names.index("front") if "front" in names else 0
+    if gain_compensation and n_views > 1:
+        step = max(1, n // 200_000)
+        gains = _gains(
+            np.stack([c[::step] for c in colours], axis=1),
+            np.stack([w[::step] * (w[::step] > 0.5) for w in angle_w], axis=1),
+            reference,
+        )
+    else:
+        gains = np.ones((n_views, 3))
+    for k in range(n_views):
+        colours[k] *= gains[k].astype(np.float32)
+    timings["weights"] = time.perf_counter() - t2
+
+    t3 = time.perf_counter()
+    seen = np.zeros((size, size), bool)
+    seen[rows[seen_any], cols[seen_any]] = True
+    sharp = np.zeros((n, 3), np.float32)
+    for k in range(n_views):
+        sharp += weights[k][:, None] * colours[k]
+    if multiband and n_views > 1:
+        sharp = _two_band(sharp, colours, weights, angle_w, rows, cols, size, bands)
+    linear = np.zeros((size, size, 3), np.float32)
+    linear[rows, cols] = sharp
+    timings["blend"] = time.perf_counter() - t3
+
+    t4 = time.perf_counter()
+    linear = _push_pull(np.clip(linear, 0.0, 1.0), seen.astype(np.float32))
+    image = _to_srgb8(linear)
+    source = np.full((size, size), -1, np.int8)
+    best = np.argmax(np.stack(weights), axis=0).astype(np.int8)
+    source[rows[seen_any], cols[seen_any]] = best[seen_any]
+    timings["fill"] = time.perf_counter() - t4
+
+    iris = None
+    if "front" in names:
+        _, front_view, front_photo = cams[names.index("front")]
+        pupils = [model.landmarks[f"{s}_pupil"] for s in ("right", "left")]
+        iris = _iris_colour(front_photo, front_view, pupils)
+    timings["total"] = time.perf_counter() - t0
+    return Texture(image, seen, source, tuple(names), gains, iris, timings)
