@@ -278,11 +278,6 @@ def test_the_profile_chin(profile: Profile, head: facesdk.head.GenericHead) -> N
     assert 0.0 < convexity < 25.0
 
 
-@pytest.mark.xfail(
-    reason="the generic head's nose droops: its most anterior point is 4-7 mm below the "
-    "nose_tip landmark (issue 3)",
-    strict=True,
-)
 def test_the_nose_tip_landmark_is_the_most_anterior_point(
     profile: Profile, head: facesdk.head.GenericHead
 ) -> None:
@@ -291,20 +286,11 @@ def test_the_nose_tip_landmark_is_the_most_anterior_point(
     assert abs(profile.pronasale[1] - tip[2]) < 1.0
 
 
-@pytest.mark.xfail(
-    reason="the generic head's profile runs straight from the forehead down the nose: "
-    "no soft-tissue nasion behind the glabella (issue 3)",
-    strict=True,
-)
 def test_the_profile_has_a_nasion(profile: Profile) -> None:
     assert profile.glabella[1] - profile.nasion[1] > 2.0
     assert profile.nasion[0] < profile.glabella[0]
 
 
-@pytest.mark.xfail(
-    reason="the generic head's chin does not stand out past the labiomental fold (issue 3)",
-    strict=True,
-)
 def test_the_chin_stands_out_past_the_labiomental_fold(profile: Profile) -> None:
     fold, pog = profile.labiomental, profile.pogonion
     assert pog[1] - fold[1] > 1.5

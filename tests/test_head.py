@@ -375,3 +375,49 @@ def test_nose_profile_and_nostrils(head: facesdk.head.GenericHead) -> None:
             grey = out.rgba[..., :3].astype(np.float64).mean(axis=2)
             ring = (t >= 0) & near[np.maximum(t, 0)]
             assert grey[seen].mean() < 0.93 * grey[ring].mean()
+
+
+def _visible_eye_pixels(
+    head: facesdk.head.GenericHead, vertices: np.ndarray, parts: tuple[str, ...]
+) -> int:
+    """Pixels of the named eye parts in front of the skin, seen from the front."""
+    cam = facesdk.Camera(np.diag([1.0, -1.0, -1.0]), np.array([0.0, 0.0, 0.75]), 5000.0, 600, 300)
+    skin = facesdk.render_mesh(vertices, head.geometry.faces, cam, specular=0.0)
+    seen = 0
+    for side in ("right", "left"):
+        for part in parts:
+            eye = head.eyes[f"{side}_{part}"]
+            e = facesdk.render_mesh(eye.vertices, eye.faces, cam, specular=0.0)
+            seen += int(((e.triangle >= 0) & ((skin.triangle < 0) | (e.depth < skin.depth))).sum())
+    return seen
+
+
+def test_the_eyelids_close_over_the_eyes(head: facesdk.head.GenericHead) -> None:
+    """Open, the whole iris shows (no skin crosses the cornea); half shut, the upper lid
+    hides part of it; shut, no iris or pupil pixel is left and the skin is still sound."""
+    from facesdk.head import eyelid_closure
+
+    v = head.geometry.vertices
+    assert eyelid_closure(head, 0.0).tobytes() == v.tobytes()
+    counts = _counts(head)
+    assert counts["cornea-skin crossing triangle pairs"] == 0
+    iris = _visible_eye_pixels(head, v, ("iris", "pupil"))
+    # Both corneas whole: two discs of 6 mm radius, 5000 px per 0.75 m.
+    disc = np.pi * (0.006 * 5000 / 0.75) ** 2
+    assert iris > 0.95 * 2 * disc
+    half = eyelid_closure(head, 0.5)
+    assert 0 < _visible_eye_pixels(head, half, ("iris", "pupil")) < 0.7 * iris
+    shut = eyelid_closure(head, 1.0)
+    assert _visible_eye_pixels(head, shut, ("iris", "pupil", "sclera")) == 0
+    # Only the upper lids move, and the skin does not fold through itself.
+    moved = np.flatnonzero(np.any(shut != v, axis=1))
+    lids = np.concatenate([head.parts["upper_eyelid_right"], head.parts["upper_eyelid_left"]])
+    assert moved.size > 100 and np.isin(moved, lids).all()
+    for closed in (half, shut):
+        wv, wf = weld(closed, head.geometry.faces)
+        assert len(intersecting_pairs(wv, wf)) == 0
+    # One eye at a time: a wink moves the right lid only.
+    wink = eyelid_closure(head, 1.0, sides=("right",))
+    assert (wink[v[:, 0] > 0] == v[v[:, 0] > 0]).all()
+    with pytest.raises(ValueError, match="amount"):
+        eyelid_closure(head, 1.5)

@@ -13,7 +13,13 @@ to the millimetre and averaged over sexes:
 - ear length (sa–sba) 60 mm, ears set about 145 mm apart and 85 mm behind the pupils;
 - upper lip height (sn–sto) 21 mm and nasal tip protrusion (sn–prn) 20 mm, which put
   the subnasale 50 mm below the pupils and 16 mm behind the nose tip
-  (:data:`PROFILE_MM`).
+  (:data:`PROFILE_MM`);
+- for the generic head's shape (:mod:`facesdk.head.shape`): eye fissures from the inner
+  canthi 33 mm apart (en–en) to the outer 92 mm apart (ex–ex), the outer about 2 mm
+  higher; soft-tissue glabella about 10 mm and nasion about 6.5 mm in front of the
+  corneas, the nasion 10 mm above the pupils; vermilion heights 8 mm (ls–sto) and
+  9 mm (sto–li); the labiomental fold about 19 mm and the pogonion about 30 mm below
+  the stomion (sto–gn 48 mm).
 
 facesdk uses the mean head as a start for the factorization and, in the synthetic
 subjects, as the centre of the per-person variation. It is not the generic head mesh.

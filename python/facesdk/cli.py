@@ -12,9 +12,10 @@ import sys
 import traceback
 from collections.abc import Sequence
 from pathlib import Path
+from typing import Any
 
 from . import __version__
-from .errors import FaceSdkError, MarksError
+from .errors import ExportError, FaceSdkError, MarksError
 
 EXIT_OK = 0
 EXIT_INTERNAL = 1
@@ -121,17 +122,61 @@ def _cmd_head_info(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def _print_build(result: Any) -> None:
+    rec = result.reconstruction
+    print(f"  {result.reconstruction_path}: rms {rec.rms_px:.2f} px, {rec.iterations} iterations")
+    tex = result.model.texture
+    if result.texture_path is not None and tex is not None:
+        seen = 100.0 * float(tex.seen.mean())
+        print(
+            f"  {result.texture_path}: {tex.size}x{tex.size} from {len(tex.views)} photos "
+            f"({seen:.0f} % of the texels seen), {tex.timings['total']:.2f} s"
+        )
+    print(f"  {result.glb_path}: the textured face model (glTF binary)")
+    if result.previews:
+        print(f"  {result.previews[0].parent}: {len(result.previews)} previews")
+
+
 def _cmd_demo(args: argparse.Namespace) -> int:
     from .demo import run_demo
 
-    result = run_demo(args.output, seed=args.seed)
-    rec = result.reconstruction
+    result = run_demo(args.output, seed=args.seed, texture_size=args.texture_size)
     print(f"sample subject (seed {args.seed}) written to {result.out_dir}")
+    print(f"  {result.photos[0].parent}: {len(result.photos)} photos")
     print(f"  {result.marks_path}")
-    print(f"  {result.reconstruction_path}: rms {rec.rms_px:.2f} px, {rec.iterations} iterations")
+    _print_build(result.build)
     print(f"  {result.out_dir / 'overlays'}: {len(result.overlays)} overlay pictures")
-    print(f"  {result.face_path}: the generic head adapted to the reconstruction")
     print(f"  3-D error against the known head: {result.error_mm:.2f} mm RMS over 14 points")
+    return EXIT_OK
+
+
+def _cmd_build(args: argparse.Namespace) -> int:
+    from .pipeline import build
+
+    result = build(
+        args.marks,
+        args.output,
+        texture_size=args.texture_size,
+        refine=not args.no_refine,
+        ipd_mm=args.ipd_mm,
+    )
+    print(f"{args.marks}: face model written to {args.output}")
+    _print_build(result)
+    return EXIT_OK
+
+
+def _cmd_render(args: argparse.Namespace) -> int:
+    from .pipeline import load_face, view_camera, write_png
+    from .render import render
+
+    face = load_face(args.face)
+    width, sep, height = args.size.lower().partition("x")
+    if not sep or not width.isdigit() or not height.isdigit():
+        raise ExportError(f"--size {args.size}: expected WIDTHxHEIGHT, e.g. 512x640")
+    size = (int(width), int(height))
+    image = render(face, view_camera(args.view, size=size), lit=args.lit).rgba
+    path = write_png(args.output, image)
+    print(f"{path}: {args.face} from the {args.view}, {size[0]}x{size[1]}")
     return EXIT_OK
 
 
@@ -225,14 +270,46 @@ def build_parser() -> argparse.ArgumentParser:
     hi.add_argument("--detail", choices=["default", "high"], default="default")
     hi.set_defaults(run=_cmd_head_info)
 
+    b = sub.add_parser(
+        "build",
+        help="the whole job: marks.json and its photos to a textured face.glb",
+        description="Reconstruct (§2.1), adapt the generic head (§2.2-2.4) and make the "
+        "texture from the photos that marks.json names (§2.5); write reconstruction.json, "
+        "texture.png, face.glb and previews/.",
+    )
+    b.add_argument("marks", type=Path, help="marks.json (version 1) naming the photos")
+    b.add_argument("-o", "--output", type=Path, default=Path("out/face"))
+    b.add_argument(
+        "--texture-size", type=int, default=2048, help="side of the texture (a power of two)"
+    )
+    b.add_argument("--no-refine", action="store_true", help="the paper's iteration alone")
+    b.add_argument("--ipd-mm", type=float, help="inter-pupillary distance (overrides marks.json)")
+    b.set_defaults(run=_cmd_build)
+
+    from .pipeline import STANDARD_VIEWS
+
+    r = sub.add_parser(
+        "render",
+        help="render a face.glb from a standard view",
+        description="Render a face (the face.glb that build or demo wrote, or the generic "
+        "head's GLB) from a standard view, as an RGBA PNG.",
+    )
+    r.add_argument("face", type=Path, help="face.glb")
+    r.add_argument("--view", choices=list(STANDARD_VIEWS), default="front")
+    r.add_argument("-o", "--output", type=Path, default=Path("front.png"))
+    r.add_argument("--size", default="512x640", help="WIDTHxHEIGHT of the picture")
+    r.add_argument("--lit", action="store_true", help="shade with lights (texture unlit otherwise)")
+    r.set_defaults(run=_cmd_render)
+
     d = sub.add_parser(
         "demo",
         help="run the whole job on the built-in sample subject",
-        description="Make the built-in sample subject, reconstruct it, write the results and "
-        "compare them with the known truth.",
+        description="Photograph the built-in sample subject, build its textured face model "
+        "from the photos and marks, write everything and compare with the known truth.",
     )
     d.add_argument("-o", "--output", type=Path, default=Path("out/demo"))
     d.add_argument("--seed", type=int, default=7, help="which sample person")
+    d.add_argument("--texture-size", type=int, default=2048, help="side of the texture")
     d.set_defaults(run=_cmd_demo)
     return parser
 

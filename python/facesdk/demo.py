@@ -1,9 +1,11 @@
 """The built-in sample subject: the README's main command runs on it.
 
-A synthetic person (the anthropometric mean head with per-person variation) is
-photographed by five phone-like cameras; its marks are projected from the known
-landmarks with a little noise. The demo writes the marks, reconstructs them and writes
-the overlays, then compares the result with the known truth.
+A synthetic person (the anthropometric mean head with per-person variation, painted
+with a procedural skin) is photographed by five phone-like cameras; the photos are
+written as JPEG files and their marks projected from the known landmarks with a little
+noise. The demo then runs the whole job on that folder, exactly as on a user's own
+photos (:func:`facesdk.pipeline.build`): reconstruction, adaptation, texture, GLB and
+previews, and compares the result with the known truth.
 """
 
 from __future__ import annotations
@@ -12,15 +14,15 @@ import os
 from dataclasses import dataclass
 from pathlib import Path
 
+import cv2
 import numpy as np
 
-from ._io import write_json_atomic
-from .adapt import adapt
-from .export import write_glb
+from ._io import write_bytes_atomic, write_json_atomic
 from .marks import load_marks
 from .overlay import write_overlays
-from .reconstruct import Reconstruction, reconstruct
-from .synthetic import SyntheticSubject, synthetic_subject
+from .pipeline import BuildResult, build
+from .reconstruct import Reconstruction
+from .sample import PhotographedSubject, photographed_subject
 
 __all__ = ["DemoResult", "run_demo"]
 
@@ -31,12 +33,16 @@ class DemoResult:
 
     out_dir: Path
     marks_path: Path
-    reconstruction_path: Path
+    photos: list[Path]
     overlays: list[Path]
-    reconstruction: Reconstruction
-    subject: SyntheticSubject
+    build: BuildResult
+    sample: PhotographedSubject
     error_mm: float
-    face_path: Path
+
+    @property
+    def reconstruction(self) -> Reconstruction:
+        """The reconstruction of the sample's marks."""
+        return self.build.reconstruction
 
 
 def _aligned_error(estimate: np.ndarray, truth: np.ndarray) -> float:
@@ -50,24 +56,40 @@ def _aligned_error(estimate: np.ndarray, truth: np.ndarray) -> float:
 
 
 def run_demo(
-    out_dir: str | os.PathLike[str], *, seed: int = 7, noise_px: float = 1.0
+    out_dir: str | os.PathLike[str],
+    *,
+    seed: int = 7,
+    noise_px: float = 1.0,
+    texture_size: int = 2048,
 ) -> DemoResult:
-    """Make the sample subject, reconstruct it and write everything into ``out_dir``.
+    """Photograph the sample subject, build its face model and write everything into
+    ``out_dir``.
 
-    Writes ``marks.json``, ``reconstruction.json``, ``truth.json`` (the known points and
-    cameras), ``overlays/NN_view.png`` and ``face.glb`` (the generic head adapted to the
-    reconstruction; untextured until the texture step lands).
+    Writes ``photos/VIEW.jpg``, ``marks.json`` (naming the photos), ``truth.json`` (the
+    known points and cameras), ``overlays/NN_view.png``, and what
+    :func:`facesdk.pipeline.build` writes: ``reconstruction.json``, ``texture.png``,
+    ``face.glb`` and ``previews/NN_view.png``.
     """
     folder = Path(out_dir)
-    sample = synthetic_subject(seed, noise_px=noise_px)
-    marks_path = write_json_atomic(folder / "marks.json", sample.marks)
-    subject = load_marks(marks_path)
-    result = reconstruct(subject)
-    rec_path = result.save(folder / "reconstruction.json")
+    sample = photographed_subject(seed, noise_px=noise_px)
+    doc = dict(sample.subject.marks)
+    doc["images"] = [dict(img) for img in doc["images"]]
+    photos = []
+    for img in doc["images"]:
+        ok, data = cv2.imencode(
+            ".jpg",
+            cv2.cvtColor(sample.photos[img["view"]], cv2.COLOR_RGB2BGR),
+            [cv2.IMWRITE_JPEG_QUALITY, 93],
+        )
+        if not ok:  # pragma: no cover - OpenCV encodes any uint8 image
+            raise RuntimeError("JPEG encoding failed")
+        photos.append(write_bytes_atomic(folder / "photos" / f"{img['view']}.jpg", data.tobytes()))
+        img["file"] = f"photos/{img['view']}.jpg"
+    marks_path = write_json_atomic(folder / "marks.json", doc)
     write_json_atomic(
         folder / "truth.json",
         {
-            "points_m": sample.points.round(7).tolist(),
+            "points_m": sample.subject.points.round(7).tolist(),
             "cameras": [
                 {
                     "view": c.view,
@@ -75,12 +97,12 @@ def run_demo(
                     "translation": c.translation.round(7).tolist(),
                     "focal_px": round(c.focal_px, 3),
                 }
-                for c in sample.cameras
+                for c in sample.subject.cameras
             ],
         },
     )
-    overlays = write_overlays(subject, result, folder / "overlays", max_size=1600)
-    model = adapt(result)
-    face_path = write_glb(folder / "face.glb", model.gltf_meshes())
-    error = _aligned_error(result.points, sample.points) * 1000.0
-    return DemoResult(folder, marks_path, rec_path, overlays, result, sample, error, face_path)
+    subject = load_marks(marks_path)
+    result = build(subject, folder, texture_size=texture_size)
+    overlays = write_overlays(subject, result.reconstruction, folder / "overlays", max_size=1600)
+    error = _aligned_error(result.reconstruction.points, sample.subject.points) * 1000.0
+    return DemoResult(folder, marks_path, photos, overlays, result, sample, error)

@@ -15,24 +15,28 @@ off it.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from functools import lru_cache
 
 import numpy as np
 from numpy.typing import NDArray
 
 from ..landmarks import LANDMARKS
 from ..rig import attach
-from .shape import CENTRE, NECK_CUT_Y, HeadShape
+from .shape import CENTRE, EYE_RADIUS, NECK_CUT_Y, HeadShape, _direction, eye_centre
 
 Array = NDArray[np.float64]
 MM = 1e-3
 
 #: Polar angle of the last ring before the neck cut (the cut itself closes the mesh).
 THETA_MAX = np.radians(168.0)
-#: Eyeball radius (mm); the front of each eyeball is the anthropometric pupil point.
-EYE_RADIUS = 12.0
 IRIS_ANGLE = np.radians(30.0)
-#: Polar angles (radians) from the nose tip to below the lips: the rows are finer here.
-FINE_BAND = (np.radians(112.0), np.radians(133.0))
+#: Polar angles (radians) where the rows are finer: from the nose tip to below the lips,
+#: and across the eye openings (their lid margins), and each band's row spacing as a
+#: fraction of the ``fine_step`` asked for.
+FINE_BANDS = (
+    (np.radians(112.0), np.radians(133.0), 1.0),
+    (np.radians(86.0), np.radians(101.0), 0.6),
+)
 PUPIL_ANGLE = np.radians(11.0)
 
 
@@ -44,17 +48,18 @@ def _warp(s: Array, *, density: float) -> Array:
 
 
 def _refine_rows(theta: Array, step: float) -> Array:
-    """Resample rows so their spacing is at most ``step`` in :data:`FINE_BAND`, growing
-    smoothly (by a fifth of the distance) back to the original spacing outside it.
+    """Resample rows so their spacing is at most ``step`` (times each band's factor) in
+    :data:`FINE_BANDS`, growing smoothly (by a fifth of the distance) back to the
+    original spacing outside them.
 
-    The nose's underside (its nostrils) and the lip line lie in the band, where the
-    face-centred warp alone is too coarse.
+    The nose's underside (its nostrils), the lip line and the lid margins lie in the
+    bands, where the face-centred warp alone is too coarse.
     """
-    lo, hi = FINE_BAND
     t = np.linspace(theta[0], theta[-1], 20_001)
-    coarse = np.interp(t, 0.5 * (theta[1:] + theta[:-1]), np.diff(theta))
-    outside = np.maximum(lo - t, 0.0) + np.maximum(t - hi, 0.0)
-    spacing = np.minimum(coarse, step + 0.2 * outside)
+    spacing = np.interp(t, 0.5 * (theta[1:] + theta[:-1]), np.diff(theta))
+    for lo, hi, factor in FINE_BANDS:
+        outside = np.maximum(lo - t, 0.0) + np.maximum(t - hi, 0.0)
+        spacing = np.minimum(spacing, factor * step + 0.2 * outside)
     # Rows at equal steps of the integral of 1 / spacing: spacing where asked.
     cdf = np.concatenate([[0.0], np.cumsum(np.diff(t) / (0.5 * (spacing[1:] + spacing[:-1])))])
     n = round(float(cdf[-1]))
@@ -74,7 +79,7 @@ def _grid(
 
     ``phi_extra`` and ``theta_extra`` add columns and rows (radians) where a coarse
     grid must follow small features (the control mesh's ears). ``fine_step``
-    (radians) is the row spacing in :data:`FINE_BAND`.
+    (radians) is the row spacing in :data:`FINE_BANDS`.
     """
     su = np.linspace(-1.0, 1.0, n_phi + 1)
     phi = np.pi * _warp(su, density=3.0)
@@ -388,18 +393,29 @@ def _regions(v: Array, f: NDArray[np.int64]) -> tuple[NDArray[np.uint8], NDArray
     return region, boundary
 
 
-def _parts(v: Array) -> dict[str, NDArray[np.uint32]]:
+def _lid_movers(shape: HeadShape, v: Array) -> Array:
+    """How far (mm) each vertex moves when both eyes shut: nonzero in the openings."""
+    out = np.zeros(len(v))
+    eyes = (np.abs(np.abs(v[:, 0]) - 31.0) < 20.0) & (np.abs(v[:, 1]) < 16.0) & (v[:, 2] > -40.0)
+    d = _direction(v[eyes])
+    out[eyes] = np.linalg.norm(shape.points(d, closure=(1.0, 1.0)) - shape.points(d), axis=1)
+    return out
+
+
+def _parts(shape: HeadShape, v: Array) -> dict[str, NDArray[np.uint32]]:
     x, y, z = v[:, 0], v[:, 1], v[:, 2]
     front = z > -40.0
+    # The upper lids hold every vertex that closing the eyes moves.
+    closing = _lid_movers(shape, v) > 0.0
     groups: dict[str, NDArray[np.bool_]] = {}
     for side, sx in (("right", -1.0), ("left", 1.0)):
         lx = sx * x
         groups[f"brow_{side}"] = front & (lx > 8) & (lx < 48) & (y > 14) & (y < 34)
-        groups[f"upper_eyelid_{side}"] = (
-            front & (np.hypot((lx - 31.5) / 16, (y - 4) / 7) < 1) & (y >= 0)
+        groups[f"upper_eyelid_{side}"] = front & (
+            (closing & (lx > 0)) | ((np.hypot((lx - 31.5) / 16, (y - 4) / 8) < 1) & (y >= 0))
         )
         groups[f"lower_eyelid_{side}"] = (
-            front & (np.hypot((lx - 31.5) / 16, (y + 3) / 7) < 1) & (y < 0)
+            front & ~closing & (np.hypot((lx - 31.5) / 16, (y + 4) / 7) < 1) & (y < 0)
         )
         groups[f"mouth_corner_{side}"] = front & (np.hypot((lx - 25) / 7, (y + 71) / 7) < 1)
         groups[f"cheek_{side}"] = front & (np.hypot((lx - 42) / 16, (y + 35) / 18) < 1)
@@ -411,9 +427,9 @@ def _parts(v: Array) -> dict[str, NDArray[np.uint32]]:
 
 
 def build_head(*, detail: str = "default") -> GenericHead:
-    """Generate the generic head. ``detail``: ``"default"`` (about 25k vertices) or
+    """Generate the generic head. ``detail``: ``"default"`` (about 30k vertices) or
     ``"high"`` (about 98k)."""
-    n_phi, n_theta, fine = {"default": (180, 110, 0.6), "high": (400, 205, 0.36)}[detail]
+    n_phi, n_theta, fine = {"default": (180, 110, 0.6), "high": (400, 180, 0.42)}[detail]
     shape = HeadShape()
     v, f, uv, seam = _surface(shape, n_phi, n_theta, fine_step=np.radians(fine))
     normals = vertex_normals(v, f, seam)
@@ -429,7 +445,7 @@ def build_head(*, detail: str = "default") -> GenericHead:
     pupils: dict[str, tuple[float, float, float]] = {}
     for side, sx in (("right", -1.0), ("left", 1.0)):
         pupil = np.array(shape.landmark_targets[shape.landmark_names.index(f"{side}_pupil")])
-        centre = pupil + np.array([0.0, 0.0, -EYE_RADIUS])
+        centre = eye_centre(side)
         del sx
         eyes.update(_eye(centre, side))
         pupils[side] = (float(pupil[0]) * MM, float(pupil[1]) * MM, float(pupil[2]) * MM)
@@ -464,7 +480,53 @@ def build_head(*, detail: str = "default") -> GenericHead:
         landmarks=landmarks,
         regions=regions,
         boundary=boundary,
-        parts=_parts(v),
+        parts=_parts(shape, v),
         seam=seam.astype(np.uint32),
         pupils=pupils,
     )
+
+
+def eyelid_closure(
+    head: GenericHead, amount: float, *, sides: tuple[str, ...] = ("right", "left")
+) -> NDArray[np.float32]:
+    """The skin's vertices with the eyelids of ``sides`` closed by ``amount``.
+
+    Parameters
+    ----------
+    head : GenericHead
+    amount : float
+        0 open (the vertices unchanged), 1 shut: the upper lid comes down to the lower
+        lid's margin and covers the whole eyeball.
+    sides : tuple of str
+        Which eyes close: ``"right"``, ``"left"`` or both.
+
+    Returns
+    -------
+    (L, 3) float32
+        Geometry vertices (metres); only the ``upper_eyelid_*`` parts move, along their
+        rays from the shape's centre, so the skin stays free of self-intersections.
+    """
+    if not 0.0 <= amount <= 1.0:
+        raise ValueError(f"amount must be in [0, 1], got {amount!r}")
+    unknown = set(sides) - {"right", "left"}
+    if unknown:
+        raise ValueError(f"sides must be 'right' and/or 'left', got {sorted(unknown)}")
+    closure = (
+        float(amount) if "right" in sides else 0.0,
+        float(amount) if "left" in sides else 0.0,
+    )
+    out: NDArray[np.float32] = head.geometry.vertices.copy()
+    idx = np.concatenate([head.parts[f"upper_eyelid_{s}"] for s in sides]).astype(np.int64)
+    if amount == 0.0 or idx.size == 0:
+        return out
+    shape = _shape()
+    v = out[idx].astype(np.float64) / MM
+    d = _direction(v)
+    moved = shape.points(d, closure=closure) - shape.points(d)
+    out[idx] += (moved * MM).astype(np.float32)
+    return out
+
+
+@lru_cache(maxsize=1)
+def _shape() -> HeadShape:
+    return HeadShape()
