@@ -179,20 +179,59 @@ def test_import_csv_and_labelme(tmp_path: Path, marks_doc: dict[str, Any]) -> No
 
 
 def test_demo_runs_the_sample_subject(tmp_path: Path) -> None:
-    out = run("demo", "-o", tmp_path / "demo")
+    out = run("demo", "-o", tmp_path / "demo", "--texture-size", "1024")
     assert out.returncode == 0, out.stderr
-    for name in ("marks.json", "reconstruction.json", "truth.json", "face.glb"):
-        assert (tmp_path / "demo" / name).is_file()
+    demo = tmp_path / "demo"
+    for name in ("marks.json", "reconstruction.json", "truth.json", "face.glb", "texture.png"):
+        assert (demo / name).is_file()
     from .test_export import validate
 
-    report = validate(tmp_path / "demo" / "face.glb")
+    report = validate(demo / "face.glb")
     assert report["issues"]["numErrors"] == 0 and report["issues"]["numWarnings"] == 0
-    assert len(list((tmp_path / "demo" / "overlays").glob("*.png"))) == 5
+    assert len(list((demo / "overlays").glob("*.png"))) == 5
+    assert len(list((demo / "previews").glob("*.png"))) == 5
+    assert sorted(p.name for p in (demo / "photos").glob("*.jpg")) == sorted(
+        f"{v}.jpg" for v in ("front", "forehead", "chin", "right", "left")
+    )
     error_mm = float(out.stdout.split("known head: ")[1].split(" mm")[0])
     assert error_mm < 1.5
-    rec = json.loads((tmp_path / "demo" / "reconstruction.json").read_text())
-    truth = json.loads((tmp_path / "demo" / "truth.json").read_text())
+    rec = json.loads((demo / "reconstruction.json").read_text())
+    truth = json.loads((demo / "truth.json").read_text())
     assert np.isfinite(rec["rms_px"]) and len(truth["cameras"]) == 5
+    texture = cv2.imread(str(demo / "texture.png"))
+    assert texture.shape == (1024, 1024, 3)
+    # The marks name the photos, so the same folder builds again with `facesdk build`,
+    # as a user's own would.
+    again = run("build", demo / "marks.json", "-o", tmp_path / "again", "--texture-size", "256")
+    assert again.returncode == 0, again.stderr
+    assert (tmp_path / "again" / "face.glb").is_file()
+    # And `facesdk render` draws the face from a standard view.
+    shot = run(
+        "render", demo / "face.glb", "--view", "three-quarter-left", "-o", tmp_path / "q.png"
+    )
+    assert shot.returncode == 0, shot.stderr
+    image = cv2.imread(str(tmp_path / "q.png"), cv2.IMREAD_UNCHANGED)
+    assert image.shape == (640, 512, 4)
+    face = image[..., 3] == 255
+    assert 0.15 < face.mean() < 0.8
+    # Skin colour from the texture, not the untextured default.
+    skin = image[face][:, :3].astype(float).mean(axis=0)
+    assert np.all(skin > 40) and skin[2] > skin[0]  # BGR: red above blue
+
+
+def test_render_rejects_bad_input(tmp_path: Path) -> None:
+    out = run("render", tmp_path / "none.glb", "-o", tmp_path / "x.png")
+    assert out.returncode == 2 and "no such file" in out.stderr
+    (tmp_path / "broken.glb").write_bytes(b"glTF not really")
+    out = run("render", tmp_path / "broken.glb", "-o", tmp_path / "x.png")
+    assert out.returncode == 2 and "broken.glb" in out.stderr
+    generic = tmp_path / "generic.glb"
+    assert run("head", "export", generic).returncode == 0
+    out = run("render", generic, "--size", "big", "-o", tmp_path / "x.png")
+    assert out.returncode == 2 and "WIDTHxHEIGHT" in out.stderr
+    assert not (tmp_path / "x.png").exists()
+    out = run("render", generic, "--view", "front", "-o", tmp_path / "g.png")
+    assert out.returncode == 0, out.stderr
 
 
 def test_reconstruct_with_photo_files_and_exif_focal(

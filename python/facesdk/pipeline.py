@@ -77,7 +77,9 @@ def subject_photos(subject: Subject) -> dict[str, NDArray[np.uint8]]:
     out = {}
     for view in subject.views:
         if view.file is not None and view.view != "extra":
-            out[view.view] = cv2.cvtColor(load_photo(view.file), cv2.COLOR_BGR2RGB)
+            out[view.view] = np.asarray(
+                cv2.cvtColor(load_photo(view.file), cv2.COLOR_BGR2RGB), np.uint8
+            )
     return out
 
 
@@ -118,9 +120,7 @@ def build(
         for i, view in enumerate(rec.views):
             scale = min(1.0, 800 / max(view.width, view.height))
             size = (max(1, round(view.width * scale)), max(1, round(view.height * scale)))
-            small = Camera(
-                view.rotation, view.translation, view.focal_px * scale, size[0], size[1]
-            )
+            small = Camera(view.rotation, view.translation, view.focal_px * scale, size[0], size[1])
             image = render(model, small).rgba
             written.append(write_png(folder / "previews" / f"{i:02d}_{view.view}.png", image))
     return BuildResult(rec, model, rec_path, glb_path, texture_path, written)
@@ -141,8 +141,13 @@ def view_camera(
     width, height = size
     # A head about 0.3 m tall fills 90 % of the frame's height.
     focal = 0.9 * height * distance_m / 0.3
+    eye = target + distance_m * direction
     return Camera.look_at(
-        target + distance_m * direction, target, focal_px=focal, width=width, height=height
+        [float(c) for c in eye],
+        [float(c) for c in target],
+        focal_px=focal,
+        width=width,
+        height=height,
     )
 
 
@@ -173,7 +178,7 @@ def load_face(path: str | os.PathLike[str]) -> LoadedFace:
         scene = trimesh.load(str(file), force="scene", process=False)
     except Exception as exc:  # trimesh raises many kinds on a damaged file
         raise ExportError(f"{file}: not a readable GLB ({exc})") from None
-    meshes = scene.geometry
+    meshes: dict[str, Any] = dict(getattr(scene, "geometry", {}))
     if "head" not in meshes:
         raise ExportError(f"{file}: no mesh named 'head' (not a facesdk face)")
 
