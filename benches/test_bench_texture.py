@@ -59,7 +59,7 @@ def numpy_texture(model, cameras, photos, size):  # type: ignore[no-untyped-def]
         centre = -cam.rotation.T @ cam.translation
         facing = np.einsum("ij,ij->i", normals, centre - points) > 0
         visible = facing & (c[:, 2] <= depth[dy, dx] + 2e-3)
-        own = layout.region_weights[:, REGIONS.index(cam.view)] > 0.5
+        own = layout.region_weights[REGIONS.index(cam.view)] > 0.5
         use = visible & own
         map_x = (px * w / cam.width - 0.5).astype(np.float32).reshape(-1, 1)
         map_y = (py * h / cam.height - 0.5).astype(np.float32).reshape(-1, 1)

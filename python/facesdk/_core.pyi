@@ -11,6 +11,7 @@ __all__ = [
     "RigInputError",
     "__version__",
     "attach",
+    "blend_two_band",
     "bundle_adjust",
     "control_normals",
     "deform",
@@ -167,3 +168,13 @@ def sample_texels(
     tolerance: float,
 ) -> tuple[NDArray[np.float32], NDArray[np.float32]]:
     """Linear colour and viewing-angle weight (0 where unseen) of every texel in a photo."""
+
+def blend_two_band(
+    colours: list[NDArray[np.float32]],
+    weights: list[NDArray[np.float32]],
+    seen: list[NDArray[np.bool_]],
+    cells: NDArray[np.uint32],
+    size: int,
+    sigma: float,
+) -> NDArray[np.float32]:
+    """Two-band blend of the photos' linear colours at every texel."""

@@ -233,6 +233,7 @@ class _Layout:
     cols: NDArray[np.int64]
     corner: NDArray[np.uint32]
     bary: F32
+    #: (5, N): each region's photo's weight at each texel.
     region_weights: F32
 
 
@@ -258,13 +259,20 @@ def _layout(
     corner = np.ascontiguousarray(faces[tri], dtype=np.uint32)
     bary = np.ascontiguousarray(bary_map[rows, cols], dtype=np.float32)
     per_vertex = _region_weights(faces.astype(np.int64), regions.astype(np.int64), len(uvs), rings)
-    w0 = (1.0 - bary[:, 0] - bary[:, 1])[:, None]
-    c = corner.astype(np.int64)
-    region_weights = (
-        w0 * per_vertex[c[:, 0]]
-        + bary[:, :1] * per_vertex[c[:, 1]]
-        + bary[:, 1:] * per_vertex[c[:, 2]]
-    ).astype(np.float32)
+    # One row per region, contiguous: texels of triangles whose corners all belong to
+    # one region alone take it whole; the rest (the blend bands) interpolate.
+    k = per_vertex.shape[1]
+    region_weights = np.zeros((k, len(rows)), np.float32)
+    pure = (per_vertex.max(axis=1) >= 1.0)[faces.astype(np.int64)].all(axis=1)
+    one = pure[tri]
+    region_weights[regions.astype(np.int64)[tri[one]], np.flatnonzero(one)] = 1.0
+    band = np.flatnonzero(~one)
+    c = corner[band].astype(np.int64)
+    bb = bary[band]
+    w0 = (1.0 - bb[:, 0] - bb[:, 1])[:, None]
+    region_weights[:, band] = (
+        w0 * per_vertex[c[:, 0]] + bb[:, :1] * per_vertex[c[:, 1]] + bb[:, 1:] * per_vertex[c[:, 2]]
+    ).T
     layout = _Layout(rows, cols, corner, bary, region_weights)
     if len(_LAYOUTS) >= 4:
         _LAYOUTS.pop(next(iter(_LAYOUTS)))
@@ -281,7 +289,6 @@ def _to_srgb8(linear: F32) -> NDArray[np.uint8]:
 
 
 def _two_band(
-    sharp: F32,
     colours: Sequence[F32],
     weights: Sequence[F32],
     seen: Sequence[F32],
@@ -290,46 +297,25 @@ def _two_band(
     size: int,
     bands: int,
 ) -> F32:
-    """Two-band blending: detail with the sharp weights, and the low frequencies
-    (below about 2^bands texels) with the weights low-passed alike, so seams in
-    exposure and shading spread over a wide band while detail stays sharp.
+    """Two-band blending (native): detail with the sharp weights, and the low
+    frequencies (below about 2^bands texels) with the weights low-passed alike, so
+    seams in exposure and shading spread over a wide band while detail stays sharp.
 
     The low band of each photo and the low-passed weights live on a grid 2^(bands−2)
-    times coarser (box-averaged over the layout's texels, then blurred), so the result
-    is ``sharp − Σ_k w_k · low_k + Σ_k w̃_k low_k / Σ_k w̃_k``.
+    times coarser (box sums over the layout's texels, blurred), so the result is
+    ``Σ_k w_k (c_k − low_k) + Σ_k w̃_k low_k / Σ_k w̃_k``.
     """
     factor = 2 ** max(1, bands - 2)
     small = size // factor
-    cells = small * small
-    sigma = 2.0
-    bins = (rows // factor) * small + cols // factor
-
-    def cell_low(values: F32 | None, mask: F32) -> NDArray[np.float64]:
-        # Box sums into the coarse grid, blurred: (cells, channels), mask last.
-        columns = [] if values is None else [values[:, c] * mask for c in range(values.shape[1])]
-        columns.append(mask)
-        out = np.empty((cells, len(columns)))
-        for i, col in enumerate(columns):
-            grid = np.bincount(bins, weights=col, minlength=cells).reshape(small, small)
-            out[:, i] = cv2.GaussianBlur(grid, (0, 0), sigma).ravel()
-        return out
-
-    coverage = cell_low(None, np.ones(len(sharp), np.float32))[:, 0]
-    blend = np.zeros((cells, 3))
-    norm = np.zeros(cells)
-    low_sharp = np.zeros((len(sharp), 3), np.float32)
-    for colour, weight, sees in zip(colours, weights, seen, strict=True):
-        ok = (sees > 0).astype(np.float32)
-        if not ok.any():
-            continue
-        c = cell_low(colour, ok)
-        low = c[:, :3] / np.maximum(c[:, 3:], 1e-9)  # the photo's low band where it sees
-        w = cell_low(None, weight)[:, 0] / np.maximum(coverage, 1e-9)
-        blend += w[:, None] * low
-        norm += w
-        low_sharp += weight[:, None] * low[bins].astype(np.float32)
-    blend /= np.maximum(norm, 1e-9)[:, None]
-    out: F32 = sharp - low_sharp + blend[bins].astype(np.float32)
+    cells = ((rows // factor) * small + cols // factor).astype(np.uint32)
+    out: F32 = _core.blend_two_band(
+        [np.ascontiguousarray(c, np.float32) for c in colours],
+        [np.ascontiguousarray(w, np.float32) for w in weights],
+        [np.ascontiguousarray(s > 0) for s in seen],
+        cells,
+        small,
+        2.0,
+    )
     return out
 
 
@@ -566,7 +552,7 @@ def build_texture(
     weights = []
     for k, name in enumerate(names):
         region = (
-            layout.region_weights[:, REGIONS.index(name)]
+            layout.region_weights[REGIONS.index(name)]
             if name in REGIONS
             else np.zeros(n, np.float32)
         )
@@ -596,11 +582,12 @@ def build_texture(
     t3 = time.perf_counter()
     seen = np.zeros((size, size), bool)
     seen[rows[seen_any], cols[seen_any]] = True
-    sharp = np.zeros((n, 3), np.float32)
-    for k in range(n_views):
-        sharp += weights[k][:, None] * colours[k]
     if multiband and n_views > 1:
-        sharp = _two_band(sharp, colours, weights, angle_w, rows, cols, size, bands)
+        sharp = _two_band(colours, weights, angle_w, rows, cols, size, bands)
+    else:
+        sharp = np.zeros((n, 3), np.float32)
+        for k in range(n_views):
+            sharp += weights[k][:, None] * colours[k]
     linear = np.zeros((size, size, 3), np.float32)
     linear[rows, cols] = sharp
     timings["blend"] = time.perf_counter() - t3

@@ -885,6 +885,49 @@ fn sample_texels<'py>(
     ))
 }
 
+/// Two-band blend of the photos' colours at every texel (the texture step).
+#[pyfunction]
+#[pyo3(signature = (colours, weights, seen, cells, size, sigma))]
+fn blend_two_band<'py>(
+    py: Python<'py>,
+    colours: Vec<PyReadonlyArray2<'py, f32>>,
+    weights: Vec<PyReadonlyArray1<'py, f32>>,
+    seen: Vec<PyReadonlyArray1<'py, bool>>,
+    cells: PyReadonlyArray1<'py, u32>,
+    size: usize,
+    sigma: f64,
+) -> PyResult<Bound<'py, PyArray2<f32>>> {
+    let bad = |e: String| ExportInputError::new_err(e);
+    if colours.len() != weights.len() || colours.len() != seen.len() {
+        return Err(bad(
+            "colours, weights and seen: one array per photo each".into()
+        ));
+    }
+    let mut views = Vec::with_capacity(colours.len());
+    for ((c, w), s) in colours.iter().zip(&weights).zip(&seen) {
+        views.push(facesdk_render::ViewColours {
+            colour: bytemuck::cast_slice(contiguous(c, "colours", 3)?),
+            weight: w
+                .as_slice()
+                .map_err(|_| bad("weights: must be C-contiguous".into()))?,
+            seen: s
+                .as_slice()
+                .map_err(|_| bad("seen: must be C-contiguous".into()))?,
+        });
+    }
+    let cell = cells
+        .as_slice()
+        .map_err(|_| bad("cells: must be C-contiguous".into()))?;
+    let out = py
+        .detach(|| facesdk_render::blend_two_band(&views, cell, size, sigma))
+        .map_err(|e| bad(e.to_string()))?;
+    let n = out.len();
+    let flat: Vec<f32> = out.iter().flatten().copied().collect();
+    Ok(Array2::from_shape_vec((n, 3), flat)
+        .map_err(|e| bad(e.to_string()))?
+        .into_pyarray(py))
+}
+
 /// The native core of facesdk.
 #[pymodule]
 fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
@@ -895,6 +938,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(write_glb, m)?)?;
     m.add_function(wrap_pyfunction!(render_mesh, m)?)?;
     m.add_function(wrap_pyfunction!(sample_texels, m)?)?;
+    m.add_function(wrap_pyfunction!(blend_two_band, m)?)?;
     m.add_function(wrap_pyfunction!(control_normals, m)?)?;
     m.add_function(wrap_pyfunction!(attach, m)?)?;
     m.add_function(wrap_pyfunction!(deform, m)?)?;

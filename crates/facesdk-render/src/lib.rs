@@ -10,9 +10,11 @@
 //! Triangles that reach behind the near plane are skipped whole (no clipping): a face
 //! model is always in front of its cameras.
 
+mod blend;
 mod raster;
 mod sample;
 
+pub use blend::{blend_two_band, ViewColours};
 pub use raster::{
     render, Camera, Light, Material, RenderError, RenderMesh, RenderOptions, Rendered, Texture,
 };
