@@ -1,9 +1,9 @@
 """The rig side by side with a vectorized numpy implementation, in one process.
 
-Run with ``make bench``. Attach 100k geometry nodes to a 642-node control sphere with
-bumps (the generic head's control mesh will be smaller), then deform them; facesdk on one
-thread and on all, the numpy peer of ``benches/numpy_rig.py`` on the same data. Printed:
-medians and ratios.
+Run with ``make bench``. Attach 100k geometry nodes (in random order) to a 642-node
+control sphere with bumps, then deform them; facesdk on one thread and on all, the numpy
+peer of ``benches/numpy_rig.py`` on the same data. Printed: medians and ratios. Then the
+high-detail generic head (about 98k nodes) attached to its own control mesh.
 """
 
 from __future__ import annotations
@@ -71,3 +71,18 @@ def test_attach_and_deform_side_by_side() -> None:
     )
     assert att.fallback_count == 0
     assert t_all < t_np / 20
+
+
+def test_attach_the_high_detail_generic_head() -> None:
+    """The issue's case: about 100k nodes of the generic head on its own control mesh."""
+    from facesdk.head import generic_head
+
+    head = generic_head(detail="high")
+    g = head.geometry.vertices
+    t = _median_time(lambda: facesdk.attach(g, head.control_vertices, head.control_faces), 5)
+    att = facesdk.attach(g, head.control_vertices, head.control_faces)
+    print(
+        f"\ngeneric head (high detail), {len(g)} nodes on its {len(head.control_vertices)}-node "
+        f"control mesh: attach {t * 1e3:.1f} ms, fallback {att.fallback_count}"
+    )
+    assert att.fallback_count == 0

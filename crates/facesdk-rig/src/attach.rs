@@ -240,6 +240,34 @@ fn closest_point_fallback(
     (w, d, (q - p).length())
 }
 
+/// Indices of `points` sorted along a Z-order (Morton) curve over their bounding box.
+fn morton_order(points: &[Vec3]) -> Vec<u32> {
+    let (lo, hi) = points.iter().fold(
+        (Vec3::splat(f32::INFINITY), Vec3::splat(f32::NEG_INFINITY)),
+        |(lo, hi), p| (lo.min(*p), hi.max(*p)),
+    );
+    let extent = (hi - lo).max(Vec3::splat(1e-12));
+    let spread = |v: u32| {
+        // Spread the low 10 bits so there are two zero bits between each.
+        let mut x = u64::from(v & 0x3ff);
+        x = (x | (x << 16)) & 0x0300_00ff;
+        x = (x | (x << 8)) & 0x0300_f00f;
+        x = (x | (x << 4)) & 0x030c_30c3;
+        (x | (x << 2)) & 0x0924_9249
+    };
+    let mut keyed: Vec<(u64, u32)> = points
+        .iter()
+        .enumerate()
+        .map(|(i, p)| {
+            let q = ((*p - lo) / extent * 1023.0).clamp(Vec3::ZERO, Vec3::splat(1023.0));
+            let key = spread(q.x as u32) | (spread(q.y as u32) << 1) | (spread(q.z as u32) << 2);
+            (key, i as u32)
+        })
+        .collect();
+    keyed.sort_unstable();
+    keyed.into_iter().map(|(_, i)| i).collect()
+}
+
 /// Attaches every geometry node to a triangle of the control mesh (paper §2.3).
 ///
 /// For node Q it finds a control triangle ABC and weights α, β, γ ∈ [0, 1] summing to
@@ -274,11 +302,16 @@ pub fn attach(
         .map(|f| f.map(|i| normals[i as usize].as_dvec3()))
         .collect();
     let bvh = Bvh::new(&corners);
-    let solved: Vec<(Candidate, bool)> = geometry
+    // Nodes in Morton order, so that each worker takes nodes that lie together: the
+    // previous node's triangle is then a good first guess, and the memory it reads is
+    // warm.
+    let order = morton_order(geometry);
+    let solved_in_order: Vec<(Candidate, bool)> = order
         .par_iter()
+        .map(|&i| geometry[i as usize])
         .map_init(
             || (None::<u32>, BinaryHeap::new()),
-            |(previous, queue), &node| {
+            |(previous, queue), node| {
                 let q = node.as_dvec3();
                 let mut best: Option<Candidate> = None;
                 let mut limit = f64::INFINITY;
@@ -341,6 +374,10 @@ pub fn attach(
             },
         )
         .collect();
+    let mut solved = vec![(Candidate::default(), false); geometry.len()];
+    for (&i, s) in order.iter().zip(solved_in_order) {
+        solved[i as usize] = s;
+    }
     Ok(Attachment {
         triangle: solved.iter().map(|(c, _)| c.triangle).collect(),
         weights: solved
