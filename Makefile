@@ -39,7 +39,7 @@ $(STAMP): $(PY) pyproject.toml $(RUST_SOURCES)
 	$(VENV)/bin/maturin develop --release --extras dev --quiet
 	touch $(STAMP)
 
-## Reconstruct the built-in sample subject: writes $(OUT)/reconstruction.json and overlays.
+## The whole job on the built-in sample subject: photos, marks, reconstruction, texture, face.glb.
 demo: $(STAMP)
 	$(VENV)/bin/facesdk demo -o $(OUT)
 

@@ -56,7 +56,7 @@ def _panel(points: dict[str, np.ndarray], marks: dict[str, np.ndarray], title: s
 
 def figure(out: Path, *, seed: int = 7) -> Path:
     with tempfile.TemporaryDirectory() as tmp:
-        result = run_demo(tmp, seed=seed)
+        result = run_demo(tmp, seed=seed, texture_size=256)
         subject = facesdk.load_marks(result.marks_path)
     rec = result.reconstruction
     panels = []

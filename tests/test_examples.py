@@ -45,3 +45,18 @@ def test_readme_figure(tmp_path: Path) -> None:
 
     image = cv2.imread(str(tmp_path / "fig.png"))
     assert image.shape == (480, 960, 3)
+
+
+def test_readme_face_figure(tmp_path: Path) -> None:
+    out = _run(EXAMPLES / "readme_face.py", tmp_path / "face.png")
+    assert out.returncode == 0, out.stderr
+    import cv2
+
+    image = cv2.imread(str(tmp_path / "face.png"))
+    assert image.shape == (480, 960, 3)
+    # Every panel shows a face: skin-coloured pixels (BGR, red above blue) in each.
+    for row in range(2):
+        for col in range(4):
+            panel = image[row * 240 : (row + 1) * 240, col * 240 : (col + 1) * 240].astype(int)
+            skin = (panel[..., 2] > panel[..., 0] + 25) & (panel[..., 2] > 120)
+            assert skin.mean() > 0.1, (row, col)
