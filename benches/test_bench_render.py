@@ -58,3 +58,18 @@ def test_render_side_by_side() -> None:
     )
     # The goal holds for the best run: a busy 2-core machine slows the median.
     assert ours_t.min() < 0.050
+
+
+def test_render_the_default_head() -> None:
+    """The issue's case: the default generic head (skin and eyes), 512×512, 4× AA."""
+    from facesdk.head import generic_head
+    from facesdk.pipeline import view_camera
+
+    head = generic_head()
+    cam = view_camera("three-quarter-left", size=(512, 512))
+    times = _times(lambda: facesdk.render(head, cam, lit=True))
+    print(
+        f"\nrender 512x512, the default head ({len(head.geometry.faces)} skin triangles and "
+        f"the eyes), 4x AA: median {np.median(times) * 1e3:.1f} ms, best {times.min() * 1e3:.1f} ms"
+    )
+    assert times.min() < 0.050

@@ -266,39 +266,60 @@ def render(
         {"specular": 0.05} if lit else {"specular": 0.0, "ambient": 1.0, "lights": []}
     )
     texture = getattr(model, "texture", None)
-    skin = render_mesh(
-        positions,
-        g.faces,
-        camera,
-        size=size,
-        normals=g.normals,
-        uvs=g.uvs,
-        texture=None if texture is None else texture.image,
-        color=(1.0, 1.0, 1.0) if texture is not None else SKIN[:3],
-        supersample=supersample,
-        **shading,
-    )
-    if not getattr(model, "eyes", None):
-        return skin
     colours = dict(EYE_COLOURS)
     if texture is not None and texture.iris_colour is not None:
         colours["iris"] = (*texture.iris_colour, 1.0)
-    ev, ef, en, euv, etex = eye_mesh(model.eyes, colours)
-    eyes = render_mesh(
-        ev,
-        ef,
+    eyes = getattr(model, "eyes", None) or {}
+    # Skin and eyes in one pass, on one texture: the skin's (or a texel of the skin
+    # colour) with one more row holding the eye parts' colours.
+    if texture is not None:
+        skin_tex = np.asarray(texture.image, np.uint8)[..., :3]
+    else:
+        skin_tex = np.array([[_srgb8(SKIN[:3])]], np.uint8)
+    rows, width = skin_tex.shape[:2]
+    parts = ("sclera", "iris", "pupil")
+    eye_row = np.zeros((1, width, 3), np.uint8)
+    for k, part in enumerate(parts):
+        eye_row[0, k * width // 3 : (k + 1) * width // 3 if k < 2 else width] = _srgb8(
+            colours[part][:3]
+        )
+    if width < 3:
+        eye_row = np.array([[_srgb8(colours[p][:3]) for p in parts]], np.uint8)
+        skin_tex = np.repeat(skin_tex, 3, axis=1)
+        width = 3
+    atlas = np.concatenate([skin_tex, eye_row], axis=0)
+    squeeze = rows / (rows + 1)
+    skin_uv = np.asarray(g.uvs, np.float32) * np.array([1.0, squeeze], np.float32)
+    v_parts, f_parts, n_parts, uv_parts = (
+        [positions],
+        [np.asarray(g.faces, np.int64)],
+        [np.asarray(g.normals, np.float32)],
+        [skin_uv],
+    )
+    offset = len(positions)
+    for name, eye in eyes.items():
+        k = parts.index(name.split("_")[1])
+        n = len(eye.vertices)
+        v_parts.append(np.asarray(eye.vertices, np.float32))
+        f_parts.append(np.asarray(eye.faces, np.int64) + offset)
+        n_parts.append(np.asarray(eye.normals, np.float32))
+        uv_parts.append(
+            np.tile(np.array([(k + 0.5) / 3, (rows + 0.5) / (rows + 1)], np.float32), (n, 1))
+        )
+        offset += n
+    out = render_mesh(
+        np.concatenate(v_parts),
+        np.concatenate(f_parts),
         camera,
         size=size,
-        normals=en,
-        uvs=euv,
-        texture=etex,
+        normals=np.concatenate(n_parts),
+        uvs=np.concatenate(uv_parts),
+        texture=atlas,
+        color=(1.0, 1.0, 1.0),
         supersample=supersample,
         **shading,
     )
-    nearer = eyes.depth < skin.depth
-    rgba = skin.rgba.copy()
-    rgba[nearer] = eyes.rgba[nearer]
-    # Where the eyes' edge pixels are partly covered, keep the skin behind them.
-    edge = (eyes.rgba[..., 3] > 0) & ~nearer & (skin.rgba[..., 3] == 0)
-    rgba[edge] = eyes.rgba[edge]
-    return Rendering(rgba, skin.triangle, skin.barycentric, np.minimum(skin.depth, eyes.depth))
+    # The visibility buffer names skin triangles only (eye triangles read as -1).
+    skin_faces = len(g.faces)
+    triangle = np.where(out.triangle < skin_faces, out.triangle, -1).astype(np.int32)
+    return Rendering(out.rgba, triangle, out.barycentric, out.depth)

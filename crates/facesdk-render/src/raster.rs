@@ -288,20 +288,32 @@ fn rasterize(mesh: &RenderMesh<'_>, s: &Screen, o: &RenderOptions, buf: &mut Buf
         })
         .collect();
     let band = 16usize;
-    let bands: Vec<Band<'_>> = buf
+    // Each band's triangles, so a band looks only at what reaches it.
+    let n_bands = h.div_ceil(band);
+    let mut per_band: Vec<Vec<u32>> = vec![Vec::new(); n_bands];
+    for (k, t) in tris.iter().enumerate() {
+        let first = (t.4 as usize) / band;
+        let last = ((t.5 as usize).saturating_sub(1) / band).min(n_bands - 1);
+        for list in &mut per_band[first..=last] {
+            list.push(k as u32);
+        }
+    }
+    let bands: Vec<(Band<'_>, &Vec<u32>)> = buf
         .depth
         .chunks_mut(band * w)
         .zip(buf.triangle.chunks_mut(band * w))
         .zip(buf.bary.chunks_mut(band * w))
         .enumerate()
         .map(|(k, ((d, t), b))| (k * band, d, t, b))
+        .zip(per_band.iter())
         .collect();
     bands
         .into_par_iter()
-        .for_each(|(row0, depth, tri_buf, bary)| {
+        .for_each(|((row0, depth, tri_buf, bary), mine)| {
             let rows = depth.len() / w;
             let (band_y0, band_y1) = (row0 as f32, (row0 + rows) as f32);
-            for &(i, [a, b, c], x0, x1, y0, y1) in &tris {
+            for &k in mine {
+                let (i, [a, b, c], x0, x1, y0, y1) = tris[k as usize];
                 if y1 <= band_y0 || y0 >= band_y1 {
                     continue;
                 }
@@ -355,7 +367,16 @@ fn linear_to_srgb(c: f32) -> f32 {
     }
 }
 
-fn sample(t: &Texture<'_>, uv: Vec2) -> Vec3 {
+/// sRGB byte to linear light.
+fn srgb_table() -> [f32; 256] {
+    let mut t = [0.0f32; 256];
+    for (i, v) in t.iter_mut().enumerate() {
+        *v = srgb_to_linear(i as f32 / 255.0);
+    }
+    t
+}
+
+fn sample(t: &Texture<'_>, table: &[f32; 256], uv: Vec2) -> Vec3 {
     let (w, h) = (t.width as f32, t.height as f32);
     let x = (uv.x * w - 0.5).clamp(0.0, w - 1.0);
     let y = (uv.y * h - 0.5).clamp(0.0, h - 1.0);
@@ -365,9 +386,9 @@ fn sample(t: &Texture<'_>, uv: Vec2) -> Vec3 {
     let texel = |xx: u32, yy: u32| {
         let o = ((yy * t.width + xx) * t.channels) as usize;
         Vec3::new(
-            srgb_to_linear(f32::from(t.pixels[o]) / 255.0),
-            srgb_to_linear(f32::from(t.pixels[o + 1]) / 255.0),
-            srgb_to_linear(f32::from(t.pixels[o + 2]) / 255.0),
+            table[t.pixels[o] as usize],
+            table[t.pixels[o + 1] as usize],
+            table[t.pixels[o + 2] as usize],
         )
     };
     let top = texel(x0, y0).lerp(texel(x1, y0), fx);
@@ -402,6 +423,7 @@ pub fn render(
         srgb_to_linear(mesh.material.color.y),
         srgb_to_linear(mesh.material.color.z),
     );
+    let table = srgb_table();
     let shade = |s: &Screen, t: usize, pb: f32, pc: f32| -> Vec3 {
         let [a, b, c] = mesh.triangles[t].map(|k| k as usize);
         let pa = 1.0 - pb - pc;
@@ -418,7 +440,7 @@ pub fn render(
                 let uv = Vec2::from_array(uvs[a]) * pa
                     + Vec2::from_array(uvs[b]) * pb
                     + Vec2::from_array(uvs[c]) * pc;
-                sample(&tex, uv)
+                sample(&tex, &table, uv)
             }
             _ => base,
         };

@@ -172,6 +172,9 @@ class GenericHead:
 
 #: The five texture regions of §2.5, one per photo.
 REGIONS = ("front", "forehead", "chin", "right", "left")
+#: Height of the brows' upper edge above the pupils (mm): about 11 mm above the inner
+#: brow ends, which sit 22 mm above the pupils.
+BROW_TOP_MM = 33.0
 
 
 def _surface(
@@ -374,9 +377,12 @@ def _regions(v: Array, f: NDArray[np.int64]) -> tuple[NDArray[np.uint8], NDArray
     y = cen[:, 1]
     region = np.where(azimuth < 0, 3, 4).astype(np.uint8)  # right, left
     frontal = np.abs(azimuth) < 42.0
-    region[frontal & (y >= 28.0)] = 1  # forehead (and the front of the scalp)
+    # The front photo keeps the brows, the face's strongest detail: the front/forehead
+    # border runs across the forehead 12 mm above them, where the skin is plain and
+    # both photos see it well.
+    region[frontal & (y >= BROW_TOP_MM + 12.0)] = 1  # forehead (and the front of the scalp)
     region[(np.abs(azimuth) < 55.0) & (y >= 60.0)] = 1
-    region[frontal & (y < 28.0) & (y >= -84.0)] = 0  # front
+    region[frontal & (y < BROW_TOP_MM + 12.0) & (y >= -84.0)] = 0  # front
     region[(np.abs(azimuth) < 60.0) & (y < -84.0) & (y > -150.0)] = 2  # chin
     # Boundary: a triangle sharing an edge with a triangle of another region.
     edges = np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]])
