@@ -706,15 +706,7 @@ fn render_mesh<'py>(
         Some(a) => Some(bytemuck::cast_slice(contiguous(a, "uvs", 2)?)),
         None => None,
     };
-    let r = rotation.as_array();
-    if r.shape() != [3, 3] {
-        return Err(bad("rotation: expected shape (3, 3)".into()));
-    }
-    let rot = glam::Mat3::from_cols_array_2d(&[
-        [r[[0, 0]], r[[1, 0]], r[[2, 0]]],
-        [r[[0, 1]], r[[1, 1]], r[[2, 1]]],
-        [r[[0, 2]], r[[1, 2]], r[[2, 2]]],
-    ]);
+    let rot = camera_rotation(&rotation)?;
     let tex = match &texture {
         Some(t) => {
             let shape = t.shape();
@@ -785,6 +777,19 @@ fn render_mesh<'py>(
     ))
 }
 
+/// A camera's (3, 3) rotation matrix as glam's column-major `Mat3`.
+fn camera_rotation(rotation: &PyReadonlyArray2<'_, f32>) -> PyResult<glam::Mat3> {
+    let r = rotation.as_array();
+    if r.shape() != [3, 3] {
+        return Err(ExportInputError::new_err("rotation: expected shape (3, 3)"));
+    }
+    Ok(glam::Mat3::from_cols_array_2d(&[
+        [r[[0, 0]], r[[1, 0]], r[[2, 0]]],
+        [r[[0, 1]], r[[1, 1]], r[[2, 1]]],
+        [r[[0, 2]], r[[1, 2]], r[[2, 2]]],
+    ]))
+}
+
 type SampleOut<'py> = (Bound<'py, PyArray2<f32>>, Bound<'py, PyArray1<f32>>);
 
 /// Visibility, viewing-angle weight and linear colour of every texel in one photo.
@@ -821,15 +826,7 @@ fn sample_texels<'py>(
     let cor: &[[u32; 3]] = bytemuck::cast_slice(contiguous(&corners, "corners", 3)?);
     let bar: &[[f32; 2]] = bytemuck::cast_slice(contiguous(&barycentric, "barycentric", 2)?);
     let sph: &[[f32; 4]] = bytemuck::cast_slice(contiguous(&hidden_spheres, "hidden_spheres", 4)?);
-    let r = rotation.as_array();
-    if r.shape() != [3, 3] {
-        return Err(bad("rotation: expected shape (3, 3)".into()));
-    }
-    let rot = glam::Mat3::from_cols_array_2d(&[
-        [r[[0, 0]], r[[1, 0]], r[[2, 0]]],
-        [r[[0, 1]], r[[1, 1]], r[[2, 1]]],
-        [r[[0, 2]], r[[1, 2]], r[[2, 2]]],
-    ]);
+    let rot = camera_rotation(&rotation)?;
     let dshape = depth.shape();
     let dmap = depth
         .as_slice()

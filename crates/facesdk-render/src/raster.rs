@@ -368,7 +368,7 @@ fn linear_to_srgb(c: f32) -> f32 {
 }
 
 /// sRGB byte to linear light.
-fn srgb_table() -> [f32; 256] {
+pub(crate) fn srgb_table() -> [f32; 256] {
     let mut t = [0.0f32; 256];
     for (i, v) in t.iter_mut().enumerate() {
         *v = srgb_to_linear(i as f32 / 255.0);

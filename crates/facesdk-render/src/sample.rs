@@ -9,6 +9,7 @@
 use glam::Vec3;
 use rayon::prelude::*;
 
+use crate::raster::srgb_table;
 use crate::{Camera, RenderError};
 
 /// A depth map of what a camera saw, at a smaller scale of its image.
@@ -71,19 +72,6 @@ pub struct Samples {
     pub colour: Vec<[f32; 3]>,
     /// Weight per texel from the viewing angle; zero where the photo does not see it.
     pub weight: Vec<f32>,
-}
-
-fn srgb_table() -> [f32; 256] {
-    let mut t = [0.0f32; 256];
-    for (i, v) in t.iter_mut().enumerate() {
-        let c = i as f32 / 255.0;
-        *v = if c <= 0.04045 {
-            c / 12.92
-        } else {
-            ((c + 0.055) / 1.055).powf(2.4)
-        };
-    }
-    t
 }
 
 fn smoothstep(x: f32, lo: f32, hi: f32) -> f32 {
