@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import copy
 import json
 import subprocess
 import sys
@@ -270,3 +271,44 @@ def test_head_export_and_info(tmp_path: Path) -> None:
     assert info.returncode == 0
     assert "inter-pupillary distance (mm): 63.0" in info.stdout
     assert "control nodes:" in info.stdout
+
+
+def test_build_without_photos_and_with_some(tmp_path: Path, marks_doc: dict[str, Any]) -> None:
+    """No photos: an untextured model. Photos for three views: a texture whose other
+    regions come from the photos that see them."""
+    from facesdk.sample import photographed_subject
+
+    marks = tmp_path / "marks.json"
+    marks.write_text(json.dumps(marks_doc))
+    out = run("build", marks, "-o", tmp_path / "plain", "--texture-size", "256")
+    assert out.returncode == 0, out.stderr
+    assert (tmp_path / "plain" / "face.glb").is_file()
+    assert not (tmp_path / "plain" / "texture.png").exists()
+
+    sample = photographed_subject(5)
+    doc = copy.deepcopy(sample.subject.marks)
+    for img in doc["images"]:
+        if img["view"] in ("front", "right", "left"):
+            name = f"{img['view']}.png"
+            cv2.imwrite(
+                str(tmp_path / name), cv2.cvtColor(sample.photos[img["view"]], cv2.COLOR_RGB2BGR)
+            )
+            img["file"] = name
+    marks.write_text(json.dumps(doc))
+    out = run("build", marks, "-o", tmp_path / "some", "--texture-size", "256")
+    assert out.returncode == 0, out.stderr
+    assert "from 3 photos" in out.stdout
+    texture = cv2.imread(str(tmp_path / "some" / "texture.png"))
+    assert texture.shape == (256, 256, 3)
+    # A photo whose size disagrees with its marks is refused before anything is written.
+    doc["images"][0]["width"] += 10
+    marks.write_text(json.dumps(doc))
+    out = run("build", marks, "-o", tmp_path / "bad", "--texture-size", "256")
+    assert out.returncode == 2 and "marks.json" in out.stderr
+    assert not (tmp_path / "bad").exists()
+    # So is a texture size that is not a power of two.
+    doc["images"][0]["width"] -= 10
+    marks.write_text(json.dumps(doc))
+    out = run("build", marks, "-o", tmp_path / "odd", "--texture-size", "1000")
+    assert out.returncode == 2 and "power of two" in out.stderr
+    assert not (tmp_path / "odd").exists()

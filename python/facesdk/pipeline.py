@@ -29,7 +29,7 @@ from .model import FaceModel
 from .photos import load_photo
 from .reconstruct import Reconstruction, reconstruct
 from .render import Camera, render
-from .texture import build_texture
+from .texture import build_texture, check_texture_size
 
 __all__ = ["STANDARD_VIEWS", "BuildResult", "LoadedFace", "build", "load_face", "view_camera"]
 
@@ -104,6 +104,7 @@ def build(
         Any stage's error, naming the file and field at fault.
     """
     folder = Path(out_dir)
+    check_texture_size(texture_size)
     subject = marks if isinstance(marks, Subject) else load_marks(marks)
     rec = reconstruct(subject, refine=refine, ipd_mm=ipd_mm)
     rec_path = rec.save(folder / "reconstruction.json")

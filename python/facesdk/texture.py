@@ -47,7 +47,13 @@ from .errors import TextureError
 from .head import REGIONS
 from .render import Camera, CameraLike, render_mesh
 
-__all__ = ["Texture", "build_texture", "linear_to_srgb", "srgb_to_linear"]
+__all__ = [
+    "Texture",
+    "build_texture",
+    "check_texture_size",
+    "linear_to_srgb",
+    "srgb_to_linear",
+]
 
 F32 = NDArray[np.float32]
 
@@ -410,6 +416,12 @@ def _iris_colour(
     return colour
 
 
+def check_texture_size(size: object) -> None:
+    """Raise :class:`TextureError` unless ``size`` is a power of two from 64 to 8192."""
+    if not isinstance(size, int) or size < 64 or size > 8192 or size & (size - 1):
+        raise TextureError(f"size: must be a power of two from 64 to 8192, got {size!r}")
+
+
 def build_texture(
     model: Any,
     views: Sequence[CameraLike],
@@ -452,8 +464,7 @@ def build_texture(
     """
     timings: dict[str, float] = {}
     t0 = time.perf_counter()
-    if not isinstance(size, int) or size < 64 or size > 8192 or size & (size - 1):
-        raise TextureError(f"size: must be a power of two from 64 to 8192, got {size!r}")
+    check_texture_size(size)
     cams: list[tuple[str, CameraLike, NDArray[np.uint8]]] = []
     for view in views:
         name = str(getattr(view, "view", ""))
