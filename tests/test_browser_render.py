@@ -60,7 +60,8 @@ def _mm(head: facesdk.head.GenericHead, name: str) -> Array:
 
 
 def test_the_tool_reports_the_model_and_a_consistent_camera(rendered: BrowserRender) -> None:
-    assert rendered.meshes[0] == "head" and len(rendered.meshes) == 7  # skin and 6 eye parts
+    # Skin, six eye parts, teeth and mouth cavity.
+    assert rendered.meshes[0] == "head" and len(rendered.meshes) == 9
     front = rendered["front"]
     assert front.image.shape == (512, 512, 4)
     # Pixels cast back and projected again land where they started.

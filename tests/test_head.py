@@ -10,6 +10,7 @@ import pytest
 import trimesh
 
 import facesdk
+import facesdk.pipeline
 from facesdk import LANDMARKS
 from facesdk.anthropometry import MEAN_HEAD_MM
 from facesdk.head import REGIONS, _counts, generic_head, head_meshes
@@ -109,7 +110,7 @@ def test_regions_and_boundaries(head: facesdk.head.GenericHead) -> None:
 
 
 def test_parts(head: facesdk.head.GenericHead) -> None:
-    expected = {"upper_lip", "lower_lip", "jaw"} | {
+    expected = {"upper_lip", "lower_lip", "jaw", "mouth_upper", "mouth_lower"} | {
         f"{p}_{s}"
         for p in ("brow", "upper_eyelid", "lower_eyelid", "mouth_corner", "cheek", "nose_wing")
         for s in ("right", "left")
@@ -208,7 +209,8 @@ def test_a_front_render_is_found_as_a_face(head: facesdk.head.GenericHead) -> No
 
 def test_skin_is_manifold_and_free_of_self_intersections(head: facesdk.head.GenericHead) -> None:
     v, f = weld(head.geometry.vertices, head.geometry.faces)
-    assert len(v) == head.geometry.n_vertices - len(head.seam)  # only the seam copies join
+    # Only the UV seam copies and the closed mouth slit's copies join.
+    assert len(v) == head.geometry.n_vertices - len(head.seam) - len(head.slit)
     edges = edge_counts(f)
     assert (edges.boundary, edges.non_manifold, edges.inconsistent) == (0, 0, 0)
     assert edges.edges == 3 * len(f) // 2
@@ -421,3 +423,61 @@ def test_the_eyelids_close_over_the_eyes(head: facesdk.head.GenericHead) -> None
     assert (wink[v[:, 0] > 0] == v[v[:, 0] > 0]).all()
     with pytest.raises(ValueError, match="amount"):
         eyelid_closure(head, 1.5)
+
+
+def _open_mouth(head: facesdk.head.GenericHead, drop_m: float) -> np.ndarray:
+    """The skin with the lower lip pulled down by ``drop_m`` at the middle (a test
+    stand-in for an expression): the lower side of the slit and the skin below it."""
+    v = head.geometry.vertices.astype(np.float64).copy()
+    line = v[head.slit[:, 0], 1].mean()
+    lower = np.zeros(len(v), bool)
+    lower[head.slit[:, 1]] = True
+    below = ((v[:, 1] < line - 1e-4) & (v[:, 2] > -0.03) & (np.abs(v[:, 0]) < 0.06)) | lower
+    falloff = np.clip(1 - (np.abs(v[:, 0]) / 0.03) ** 2, 0, 1) * (
+        1 - 0.5 * np.clip((line - v[:, 1]) / 0.03, 0, 1)
+    )
+    v[below, 1] -= drop_m * falloff[below]
+    return v
+
+
+def test_the_mouth_is_closed_and_opens_onto_its_interior(head: facesdk.head.GenericHead) -> None:
+    g = head.geometry
+    # The slit: pairs of coinciding vertices between the mouth corners, upper lip's
+    # vertex first; the lower lip's triangles use the copies.
+    assert 20 <= len(head.slit) <= 120
+    v = g.vertices
+    np.testing.assert_array_equal(v[head.slit[:, 0]], v[head.slit[:, 1]])
+    assert np.abs(v[head.slit[:, 0], 0]).max() < 0.022  # inside the lip corners (25 mm)
+    lips = head.landmarks["lip_center"].position[1]
+    assert np.abs(v[head.slit[:, 0], 1] - lips).max() < 0.003
+    used = np.unique(g.faces)
+    assert np.isin(head.slit[:, 1], used).all() and np.isin(head.slit[:, 0], used).all()
+    # The slit opens exactly its own edges: two per segment between the corners.
+    from facesdk.head.check import edge_counts
+
+    faces = g.faces.astype(np.int64)
+    closed_up = np.arange(g.n_vertices)
+    closed_up[head.slit[:, 1]] = head.slit[:, 0]
+    open_edges = edge_counts(faces).boundary - edge_counts(closed_up[faces]).boundary
+    assert open_edges == 2 * (len(head.slit) + 1)
+    # The interior stays inside the skin.
+    from facesdk.head.check import intersecting_pairs, weld
+
+    wv, wf = weld(g.vertices, g.faces)
+    for name, part in head.mouth.items():
+        assert len(intersecting_pairs(part.vertices, part.faces, other=(wv, wf))) == 0, name
+    # Closed, a front render shows none of it; opened 8 mm, teeth and cavity show.
+    cam = facesdk.pipeline.view_camera("front", size=(512, 640))
+
+    def interior_pixels(skin: np.ndarray) -> dict[str, int]:
+        depth = facesdk.render_mesh(skin, g.faces, cam, normals=g.normals).depth
+        out = {}
+        for name, part in head.mouth.items():
+            d = facesdk.render_mesh(part.vertices, part.faces, cam, normals=part.normals).depth
+            out[name] = int((d < depth).sum())
+        return out
+
+    closed = interior_pixels(g.vertices)
+    assert closed == {"mouth_teeth": 0, "mouth_cavity": 0}
+    opened = interior_pixels(_open_mouth(head, 0.008).astype(np.float32))
+    assert opened["mouth_teeth"] > 300 and opened["mouth_cavity"] > 100, opened

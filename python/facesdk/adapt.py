@@ -240,18 +240,20 @@ def local_adaptation(
 
 def _spline_adaptation(
     geometry: Array,
-    control: Array,
+    others: list[Array],
     nodes: NDArray[np.int64],
     weights: Array,
     targets: Array,
     *,
     tolerance_m: float = 1e-6,
     max_iterations: int = 8,
-) -> tuple[Array, Array]:
-    """Moves skin and control mesh together by the biharmonic spline field that takes
-    the skin's landmarks onto ``targets`` (repeated, as a landmark moves with its
-    triangle's corners rather than with the field at its own point)."""
-    geometry, control = geometry.copy(), control.copy()
+) -> tuple[Array, list[Array]]:
+    """Moves the skin, and with it ``others`` (control mesh, mouth), by the biharmonic
+    spline field that takes the skin's landmarks onto ``targets`` (repeated, as a
+    landmark moves with its triangle's corners rather than with the field at its own
+    point)."""
+    geometry = geometry.copy()
+    others = [o.copy() for o in others]
     for _ in range(max_iterations):
         at = np.einsum("lj,ljk->lk", weights, geometry[nodes])
         residual = targets - at
@@ -259,8 +261,9 @@ def _spline_adaptation(
             break
         w, affine = _spline(at, residual, 0.0)
         geometry += _spline_at(geometry, at, w, affine)
-        control += _spline_at(control, at, w, affine)
-    return geometry, control
+        for part in others:
+            np.add(part, _spline_at(part, at, w, affine), out=part)
+    return geometry, others
 
 
 def adapt(reconstruction: Any, *, detail: str = "default") -> FaceModel:
@@ -315,7 +318,26 @@ def adapt(reconstruction: Any, *, detail: str = "default") -> FaceModel:
             head.pupils[side]
         )
         targets[i] = points[i] + fit.linear @ offset
-    geometry, control = _spline_adaptation(geometry, control, nodes, weights, targets)
+    mouth_names = list(head.mouth)
+    geometry, moved_others = _spline_adaptation(
+        geometry,
+        [control, *(fit.apply(head.mouth[n].vertices) for n in mouth_names)],
+        nodes,
+        weights,
+        targets,
+    )
+    control = moved_others[0]
+    mouth = {
+        name: SurfaceMesh(
+            mv.astype(np.float32),
+            head.mouth[name].faces,
+            vertex_normals(mv, head.mouth[name].faces, np.zeros((0, 2), np.int64)).astype(
+                np.float32
+            ),
+            head.mouth[name].uvs,
+        )
+        for name, mv in zip(mouth_names, moved_others[1:], strict=True)
+    }
     moved = geometry.astype(np.float32)
     att = attach(moved, control, head.control_faces)
     eyes = {}
@@ -340,7 +362,9 @@ def adapt(reconstruction: Any, *, detail: str = "default") -> FaceModel:
     skin = SurfaceMesh(
         moved,
         head.geometry.faces,
-        vertex_normals(moved, head.geometry.faces, head.seam).astype(np.float32),
+        vertex_normals(moved, head.geometry.faces, np.concatenate([head.seam, head.slit])).astype(
+            np.float32
+        ),
         head.geometry.uvs,
     )
     return FaceModel(
@@ -355,4 +379,5 @@ def adapt(reconstruction: Any, *, detail: str = "default") -> FaceModel:
         regions=head.regions,
         boundary=head.boundary,
         parts=head.parts,
+        mouth=mouth,
     )

@@ -42,6 +42,8 @@ class FaceModel:
         Texture regions of the skin triangles (see :data:`facesdk.head.REGIONS`).
     parts : dict[str, (n,) uint32]
         Named vertex groups.
+    mouth : dict[str, SurfaceMesh]
+        The mouth interior (teeth, cavity) behind the lips, seen when the mouth opens.
     targets : dict[str, (L, 3) float32]
         Morph targets of the skin (vertex displacements) by name, for expressions.
     texture : Texture or None
@@ -60,6 +62,7 @@ class FaceModel:
     regions: NDArray[np.uint8]
     boundary: NDArray[np.bool_]
     parts: dict[str, NDArray[np.uint32]] = field(default_factory=dict)
+    mouth: dict[str, SurfaceMesh] = field(default_factory=dict)
     targets: dict[str, NDArray[np.float32]] = field(default_factory=dict)
     texture: Texture | None = None
 
@@ -82,7 +85,12 @@ class FaceModel:
         iris = None if self.texture is None else self.texture.iris_colour
         rgba = None if iris is None else (float(iris[0]), float(iris[1]), float(iris[2]), 1.0)
         return skin_and_eye_meshes(
-            self.geometry, self.eyes, self.landmarks, textured=self.texture is not None, iris=rgba
+            self.geometry,
+            self.eyes,
+            self.landmarks,
+            textured=self.texture is not None,
+            iris=rgba,
+            mouth=self.mouth,
         )
 
     def texture_bytes(self, *, jpeg: bool = False) -> bytes | None:

@@ -250,7 +250,7 @@ def render(
         Shade with the default lights. Off by default: a texture from photos already
         holds the light the photos were taken in.
     """
-    from .head import EYE_COLOURS, SKIN  # noqa: PLC0415
+    from .head import EYE_COLOURS, MOUTH_COLOURS, SKIN  # noqa: PLC0415
 
     g = model.geometry
     positions = np.asarray(g.vertices, np.float32)
@@ -266,28 +266,26 @@ def render(
         {"specular": 0.05} if lit else {"specular": 0.0, "ambient": 1.0, "lights": []}
     )
     texture = getattr(model, "texture", None)
-    colours = dict(EYE_COLOURS)
+    colours = {**EYE_COLOURS, **MOUTH_COLOURS}
     if texture is not None and texture.iris_colour is not None:
         colours["iris"] = (*texture.iris_colour, 1.0)
-    eyes = getattr(model, "eyes", None) or {}
-    # Skin and eyes in one pass, on one texture: the skin's (or a texel of the skin
-    # colour) with one more row holding the eye parts' colours.
+    extras = {**(getattr(model, "eyes", None) or {}), **(getattr(model, "mouth", None) or {})}
+    # Skin, eyes and mouth in one pass, on one texture: the skin's (or a texel of the
+    # skin colour) with one more row holding the other parts' colours.
     if texture is not None:
         skin_tex = np.asarray(texture.image, np.uint8)[..., :3]
     else:
         skin_tex = np.array([[_srgb8(SKIN[:3])]], np.uint8)
+    parts = ("sclera", "iris", "pupil", "teeth", "cavity")
+    k_parts = len(parts)
+    if skin_tex.shape[1] < k_parts:
+        skin_tex = np.repeat(skin_tex, -(-k_parts // skin_tex.shape[1]), axis=1)
     rows, width = skin_tex.shape[:2]
-    parts = ("sclera", "iris", "pupil")
-    eye_row = np.zeros((1, width, 3), np.uint8)
+    edges = np.linspace(0, width, k_parts + 1).round().astype(int)
+    part_row = np.zeros((1, width, 3), np.uint8)
     for k, part in enumerate(parts):
-        eye_row[0, k * width // 3 : (k + 1) * width // 3 if k < 2 else width] = _srgb8(
-            colours[part][:3]
-        )
-    if width < 3:
-        eye_row = np.array([[_srgb8(colours[p][:3]) for p in parts]], np.uint8)
-        skin_tex = np.repeat(skin_tex, 3, axis=1)
-        width = 3
-    atlas = np.concatenate([skin_tex, eye_row], axis=0)
+        part_row[0, edges[k] : edges[k + 1]] = _srgb8(colours[part][:3])
+    atlas = np.concatenate([skin_tex, part_row], axis=0)
     squeeze = rows / (rows + 1)
     skin_uv = np.asarray(g.uvs, np.float32) * np.array([1.0, squeeze], np.float32)
     v_parts, f_parts, n_parts, uv_parts = (
@@ -297,15 +295,14 @@ def render(
         [skin_uv],
     )
     offset = len(positions)
-    for name, eye in eyes.items():
+    for name, mesh in extras.items():
         k = parts.index(name.split("_")[1])
-        n = len(eye.vertices)
-        v_parts.append(np.asarray(eye.vertices, np.float32))
-        f_parts.append(np.asarray(eye.faces, np.int64) + offset)
-        n_parts.append(np.asarray(eye.normals, np.float32))
-        uv_parts.append(
-            np.tile(np.array([(k + 0.5) / 3, (rows + 0.5) / (rows + 1)], np.float32), (n, 1))
-        )
+        n = len(mesh.vertices)
+        u = (edges[k] + edges[k + 1]) / 2 / width
+        v_parts.append(np.asarray(mesh.vertices, np.float32))
+        f_parts.append(np.asarray(mesh.faces, np.int64) + offset)
+        n_parts.append(np.asarray(mesh.normals, np.float32))
+        uv_parts.append(np.tile(np.array([u, (rows + 0.5) / (rows + 1)], np.float32), (n, 1)))
         offset += n
     out = render_mesh(
         np.concatenate(v_parts),

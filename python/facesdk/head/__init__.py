@@ -32,6 +32,7 @@ from .mesh import REGIONS, GenericHead, Landmark, SurfaceMesh, build_head, eyeli
 
 __all__ = [
     "EYE_COLOURS",
+    "MOUTH_COLOURS",
     "REGIONS",
     "SKIN",
     "GenericHead",
@@ -47,6 +48,11 @@ EYE_COLOURS = {
     "sclera": (0.93, 0.92, 0.90, 1.0),
     "iris": (0.30, 0.20, 0.12, 1.0),
     "pupil": (0.02, 0.02, 0.02, 1.0),
+}
+#: Colours of the mouth interior (linear RGBA): ivory teeth, a dark red cavity.
+MOUTH_COLOURS = {
+    "teeth": (0.78, 0.74, 0.64, 1.0),
+    "cavity": (0.10, 0.015, 0.015, 1.0),
 }
 #: Colours of the untextured skin and eye parts (linear RGBA).
 SKIN = (0.86, 0.70, 0.60, 1.0)
@@ -100,11 +106,13 @@ def skin_and_eye_meshes(
     *,
     textured: bool = False,
     iris: tuple[float, float, float, float] | None = None,
+    mouth: dict[str, SurfaceMesh] | None = None,
 ) -> list[GltfMesh]:
     """The skin (landmarks and region names in its node's extras) and the eye parts, as
     meshes for :func:`facesdk.write_glb`; shared by the generic head and a FaceModel.
     ``textured`` puts the GLB's texture on the skin; ``iris`` is the irises' linear
-    RGBA colour (default :data:`EYE_COLOURS`)."""
+    RGBA colour (default :data:`EYE_COLOURS`); ``mouth`` adds the mouth interior's
+    meshes (:data:`MOUTH_COLOURS`)."""
     marks = {n: [round(float(c), 7) for c in landmarks[n]] for n in LANDMARKS}
     meshes = [
         GltfMesh(
@@ -130,13 +138,23 @@ def skin_and_eye_meshes(
                 else EYE_COLOURS[name.split("_")[1]],
             )
         )
+    for name, part in (mouth or {}).items():
+        meshes.append(
+            GltfMesh(
+                name,
+                part.vertices,
+                part.faces,
+                normals=part.normals,
+                color=MOUTH_COLOURS[name.split("_")[1]],
+            )
+        )
     return meshes
 
 
 def head_meshes(head: GenericHead, *, with_control_mesh: bool = False) -> list[GltfMesh]:
     """Meshes of the head for GLB export: skin, six eye parts, optionally the control mesh."""
     landmarks = {n: head.landmarks[n].position for n in LANDMARKS}
-    meshes = skin_and_eye_meshes(head.geometry, head.eyes, landmarks)
+    meshes = skin_and_eye_meshes(head.geometry, head.eyes, landmarks, mouth=head.mouth)
     if with_control_mesh:
         meshes.append(
             GltfMesh(
@@ -192,6 +210,10 @@ def _soundness(head: GenericHead) -> dict[str, int]:
         )
         for s in ("right", "left")
         for p in ("iris", "pupil")
+    )
+    out["mouth slit (vertex pairs where the lips meet)"] = len(head.slit)
+    out["mouth interior-skin crossing triangle pairs"] = sum(
+        len(intersecting_pairs(m.vertices, m.faces, other=(v, f))) for m in head.mouth.values()
     )
     return out
 

@@ -22,7 +22,7 @@ from numpy.typing import NDArray
 
 from ..landmarks import LANDMARKS
 from ..rig import attach
-from .shape import CENTRE, EYE_RADIUS, NECK_CUT_Y, HeadShape, _direction, eye_centre
+from .shape import CENTRE, EYE_RADIUS, MOUTH_Y, NECK_CUT_Y, HeadShape, _direction, eye_centre
 
 Array = NDArray[np.float64]
 MM = 1e-3
@@ -152,6 +152,13 @@ class GenericHead:
     pupils : dict[str, (3,) tuple]
         The pupil of each eye (``right``, ``left``): the front of its eyeball. The
         ``*_pupil`` landmarks are the skin points just behind them.
+    slit : (n, 2) uint32
+        The mouth: pairs (upper lip's vertex, lower lip's copy) along the line where the
+        lips meet. The pairs coincide on the generic head (the mouth is closed); moving
+        the lower copies (part ``mouth_lower``) apart opens it.
+    mouth : dict[str, SurfaceMesh]
+        The mouth interior behind the lips, ``mouth_teeth`` and ``mouth_cavity``: hidden
+        while the mouth is closed, seen through it when it opens.
     """
 
     geometry: SurfaceMesh
@@ -164,6 +171,8 @@ class GenericHead:
     parts: dict[str, NDArray[np.uint32]] = field(default_factory=dict)
     seam: NDArray[np.uint32] = field(default_factory=lambda: np.zeros((0, 2), np.uint32))
     pupils: dict[str, tuple[float, float, float]] = field(default_factory=dict)
+    slit: NDArray[np.uint32] = field(default_factory=lambda: np.zeros((0, 2), np.uint32))
+    mouth: dict[str, SurfaceMesh] = field(default_factory=dict)
 
     def landmark_points(self) -> Array:
         """(14, 3) float64 landmark positions, in :data:`facesdk.LANDMARKS` order."""
@@ -432,13 +441,86 @@ def _parts(shape: HeadShape, v: Array) -> dict[str, NDArray[np.uint32]]:
     return {k: np.flatnonzero(m).astype(np.uint32) for k, m in groups.items()}
 
 
+#: Half-width of the mouth opening (mm): the slit stops short of the lip corners (25 mm).
+MOUTH_HALF_WIDTH = 21.0
+#: Depth of the teeth and of the back of the mouth behind the lips' surface (mm), and
+#: how far above and below the mouth line each reaches (mm).
+TEETH_DEPTH, TEETH_REACH = 3.5, (8.0, 12.0)
+CAVITY_DEPTH, CAVITY_REACH = 12.0, (18.0, 24.0)
+
+
+def _mouth_slit(
+    v: Array, f: NDArray[np.int64], uv: Array, rows: int, cols: int, phi: Array
+) -> tuple[Array, NDArray[np.int64], Array, NDArray[np.int64], int, tuple[int, int]]:
+    """Cut the skin along the grid row nearest the mouth line, between the corners: the
+    row's inner vertices get copies that the triangles below (the lower lip) use.
+
+    Returns the vertices, faces and UVs with the copies appended, the (upper, lower)
+    pairs, the row and the slit's column range."""
+    grid = v[: rows * cols].reshape(rows, cols, 3)
+    mid = int(np.argmin(np.abs(phi)))
+    front_rows = np.flatnonzero(grid[:, mid, 2] > 0)
+    row = int(front_rows[np.argmin(np.abs(grid[front_rows, mid, 1] - MOUTH_Y))])
+    inside = np.flatnonzero((np.abs(grid[row, :, 0]) < MOUTH_HALF_WIDTH) & (grid[row, :, 2] > 0))
+    c0, c1 = int(inside.min()), int(inside.max())
+    upper = row * cols + np.arange(c0 + 1, c1)  # the ends stay shared: closed corners
+    lower = len(v) + np.arange(len(upper))
+    remap = np.arange(len(v) + len(upper))
+    remap[upper] = lower
+    below = np.isin(f, row * cols + cols + np.arange(c0, c1 + 1)).any(axis=1)
+    f = f.copy()
+    f[below] = remap[f[below]]
+    v = np.concatenate([v, v[upper]])
+    uv = np.concatenate([uv, uv[upper]])
+    return v, f, uv, np.stack([upper, lower], -1), row, (c0, c1)
+
+
+def _mouth_interior(grid: Array, row: int, cols: tuple[int, int]) -> dict[str, SurfaceMesh]:
+    """Teeth and the back of the mouth: patches of the skin's own grid around the
+    slit, moved inward along the rays from the shape's centre (so they stay inside the
+    skin, star-shaped like it), the teeth just behind the lips, the cavity deeper."""
+    out = {}
+    c0, c1 = cols
+    for name, depth, reach, widen in (
+        ("mouth_teeth", TEETH_DEPTH, TEETH_REACH, 0),
+        ("mouth_cavity", CAVITY_DEPTH, CAVITY_REACH, 10),
+    ):
+        dy = grid[:, (c0 + c1) // 2, 1] - grid[row, (c0 + c1) // 2, 1]
+        up, down = reach
+        rs = np.flatnonzero((dy <= up) & (dy >= -down) & (grid[:, (c0 + c1) // 2, 2] > 0))
+        r0, r1 = int(rs.min()), int(rs.max())
+        patch = grid[r0 : r1 + 1, c0 - widen : c1 + 1 + widen]
+        ray = patch - CENTRE
+        length = np.linalg.norm(ray, axis=-1, keepdims=True)
+        pts = CENTRE + ray * (1.0 - depth / length)
+        n_r, n_c = pts.shape[:2]
+        idx = np.arange(n_r * n_c).reshape(n_r, n_c)
+        a, b, c, e = idx[:-1, :-1], idx[:-1, 1:], idx[1:, :-1], idx[1:, 1:]
+        faces = np.concatenate(
+            [np.stack([a, c, b], -1).reshape(-1, 3), np.stack([b, c, e], -1).reshape(-1, 3)]
+        )
+        flat = pts.reshape(-1, 3)
+        normals = vertex_normals(flat, faces, np.zeros((0, 2), np.int64))
+        out[name] = SurfaceMesh(
+            (flat * MM).astype(np.float32),
+            faces.astype(np.uint32),
+            normals.astype(np.float32),
+            np.zeros((len(flat), 2), np.float32),
+        )
+    return out
+
+
 def build_head(*, detail: str = "default") -> GenericHead:
     """Generate the generic head. ``detail``: ``"default"`` (about 30k vertices) or
     ``"high"`` (about 98k)."""
     n_phi, n_theta, fine = {"default": (180, 110, 0.6), "high": (400, 180, 0.42)}[detail]
     shape = HeadShape()
     v, f, uv, seam = _surface(shape, n_phi, n_theta, fine_step=np.radians(fine))
-    normals = vertex_normals(v, f, seam)
+    directions, _, phi, _ = _grid(n_phi, n_theta, fine_step=np.radians(fine))
+    rows, cols = directions.shape[:2]
+    grid = v[: rows * cols].reshape(rows, cols, 3).copy()
+    v, f, uv, slit, mouth_row, mouth_cols = _mouth_slit(v, f, uv, rows, cols, phi[0])
+    normals = vertex_normals(v, f, np.concatenate([seam, slit]))
     landmarks = {}
     for name in LANDMARKS:
         target = np.array(shape.landmark_targets[shape.landmark_names.index(name)])
@@ -486,9 +568,15 @@ def build_head(*, detail: str = "default") -> GenericHead:
         landmarks=landmarks,
         regions=regions,
         boundary=boundary,
-        parts=_parts(shape, v),
+        parts={
+            **_parts(shape, v),
+            "mouth_upper": slit[:, 0].astype(np.uint32),
+            "mouth_lower": slit[:, 1].astype(np.uint32),
+        },
         seam=seam.astype(np.uint32),
         pupils=pupils,
+        slit=slit.astype(np.uint32),
+        mouth=_mouth_interior(grid, mouth_row, mouth_cols),
     )
 
 
