@@ -6,11 +6,12 @@ against the skin as each photo's reconstructed camera saw it):
 
 - **Regions (the paper).** The skin's triangles form five disjoint regions (front,
   forehead, chin, right, left); inside a region a texel's colour comes from that
-  region's photo alone. Boundary triangles, next to a neighbouring region, blend the two
-  regions' photos, with a weight that runs smoothly from one region's photo to the
-  other's across the band (harmonic interpolation between the band's edges), so the
-  colour changes smoothly along the border. The blend is done on the surface, each
-  texel's 3-D point projected into both photos.
+  region's photo alone. Triangles next to a neighbouring region blend the two regions'
+  photos, with a weight that runs smoothly from one region's photo to the other's
+  across a band (``blend_rings`` triangles wide on each side; the paper's boundary
+  triangles alone are ``blend_rings=1``), so the colour changes smoothly along the
+  border. The blend is done on the surface, each texel's 3-D point projected into both
+  photos.
 - **Viewing angle.** A photo's weight fades as it sees the surface at a grazing angle,
   and a texel its region's photo cannot see (hidden, or at a grazing angle) takes the
   photos that see it best.
@@ -18,7 +19,8 @@ against the skin as each photo's reconstructed camera saw it):
   texels two photos both see well, brings all photos to the front photo's exposure
   (least squares with a prior towards unit gains, in linear light).
 - **Multi-band blending.** Across the blend bands, low frequencies mix over a wide band
-  and fine detail over a narrow one (Laplacian pyramids, Burt & Adelson 1983).
+  and fine detail over a narrow one (two bands of Burt & Adelson's 1983 scheme:
+  detail with the sharp weights, the low band with the weights blurred alike).
 - **Inpainting.** Texels no photo sees (behind the ears, under the chin, the back of
   the head) and the gutters between UV charts are filled from their neighbours
   (push–pull over an image pyramid), so texture filtering never reaches background.
