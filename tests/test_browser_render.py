@@ -309,3 +309,45 @@ def test_the_tool_fails_clearly_on_a_missing_or_broken_model(tmp_path: Path) -> 
         render_gltf(broken, tmp_path, timeout_s=60)
     assert bad.value.status == 3
     assert not list(tmp_path.glob("*.png"))
+
+
+def test_a_textured_face_looks_the_same_in_three_js(tmp_path: Path) -> None:
+    """The face.glb of the whole job, in a viewer that is not ours: three.js shows the
+    texture where facesdk's renderer does (same camera, ambient light only), so UVs,
+    texture orientation and colour space agree."""
+    require_browser()
+    from facesdk.sample import photographed_subject
+
+    sample = photographed_subject(11)
+    rec = facesdk.reconstruct(sample.subject.marks)
+    model = facesdk.adapt(rec)
+    model = model.with_texture(facesdk.build_texture(model, rec.views, sample.photos, size=512))
+    path = model.write_glb(tmp_path / "face.glb")
+    theirs = render_gltf(
+        path,
+        tmp_path,
+        views=("front",),
+        size=(400, 500),
+        extra_args=("--ambient", "1", "--diffuse", "0"),
+    )["front"]
+    cam = facesdk.Camera.look_at(
+        [float(c) for c in theirs.eye],
+        [float(c) for c in theirs.target],
+        focal_px=theirs.focal_px,
+        width=400,
+        height=500,
+    )
+    ours = facesdk.render(model, cam).rgba
+    both = (ours[..., 3] == 255) & (theirs.image[..., 3] == 255)
+    assert both.sum() > 20000
+    err = ours[..., :3][both].astype(float) - theirs.image[..., :3][both].astype(float)
+    psnr = 10 * np.log10(255.0**2 / np.mean(err**2))
+    assert psnr > 24.0, psnr
+    # The same colours on average (no sRGB/linear mix-up: that shifts them by ~20 %).
+    np.testing.assert_allclose(
+        ours[..., :3][both].mean(axis=0), theirs.image[..., :3][both].mean(axis=0), rtol=0.05
+    )
+    cv2.imwrite(
+        str(tmp_path / "both.png"),
+        cv2.cvtColor(np.hstack([ours, theirs.image]), cv2.COLOR_RGBA2BGRA),
+    )
