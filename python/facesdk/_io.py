@@ -9,7 +9,7 @@ import tempfile
 from pathlib import Path
 from typing import Any
 
-__all__ = ["write_bytes_atomic", "write_json_atomic"]
+__all__ = ["encode_image", "write_bytes_atomic", "write_json_atomic"]
 
 
 def write_bytes_atomic(path: str | os.PathLike[str], data: bytes) -> Path:
@@ -28,6 +28,22 @@ def write_bytes_atomic(path: str | os.PathLike[str], data: bytes) -> Path:
             os.unlink(tmp)
         raise
     return target
+
+
+def encode_image(image: Any, kind: str = "png", *, quality: int = 92, rgb: bool = True) -> bytes:
+    """A uint8 image (grey, RGB or RGBA; BGR(A) when ``rgb`` is false) as PNG or JPEG
+    file bytes."""
+    import cv2  # noqa: PLC0415
+
+    from .errors import ExportError  # noqa: PLC0415
+
+    if rgb and image.ndim == 3:
+        image = cv2.cvtColor(image, {3: cv2.COLOR_RGB2BGR, 4: cv2.COLOR_RGBA2BGRA}[image.shape[2]])
+    params = [cv2.IMWRITE_JPEG_QUALITY, int(quality)] if kind == "jpeg" else []
+    ok, data = cv2.imencode(".jpg" if kind == "jpeg" else ".png", image, params)
+    if not ok:  # pragma: no cover - OpenCV encodes any uint8 image
+        raise ExportError(f"an image of shape {image.shape} could not be encoded as {kind}")
+    return bytes(data.tobytes())
 
 
 def write_json_atomic(path: str | os.PathLike[str], document: Any) -> Path:

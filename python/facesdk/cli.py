@@ -32,13 +32,19 @@ def _pairs(values: Sequence[str], what: str) -> dict[str, str]:
     return out
 
 
+def _wxh(text: str) -> tuple[int, int] | None:
+    """``WIDTHxHEIGHT`` as two integers, or None when it is not that."""
+    w, sep, h = text.lower().partition("x")
+    return (int(w), int(h)) if sep and w.isdigit() and h.isdigit() else None
+
+
 def _sizes(values: Sequence[str]) -> dict[str, tuple[int, int]]:
     out = {}
     for view, size in _pairs(values, "size").items():
-        w, sep, h = size.lower().partition("x")
-        if not sep or not w.isdigit() or not h.isdigit():
+        parsed = _wxh(size)
+        if parsed is None:
             raise MarksError(f"--size {view}={size}: expected WIDTHxHEIGHT, e.g. 3024x4032")
-        out[view] = (int(w), int(h))
+        out[view] = parsed
     return out
 
 
@@ -170,10 +176,9 @@ def _cmd_render(args: argparse.Namespace) -> int:
     from .render import render
 
     face = load_face(args.face)
-    width, sep, height = args.size.lower().partition("x")
-    if not sep or not width.isdigit() or not height.isdigit():
+    size = _wxh(args.size)
+    if size is None:
         raise ExportError(f"--size {args.size}: expected WIDTHxHEIGHT, e.g. 512x640")
-    size = (int(width), int(height))
     image = render(face, view_camera(args.view, size=size), lit=args.lit).rgba
     path = write_png(args.output, image)
     print(f"{path}: {args.face} from the {args.view}, {size[0]}x{size[1]}")

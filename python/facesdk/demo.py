@@ -14,10 +14,9 @@ import os
 from dataclasses import dataclass
 from pathlib import Path
 
-import cv2
 import numpy as np
 
-from ._io import write_bytes_atomic, write_json_atomic
+from ._io import encode_image, write_bytes_atomic, write_json_atomic
 from .marks import load_marks
 from .overlay import write_overlays
 from .pipeline import BuildResult, build
@@ -76,14 +75,8 @@ def run_demo(
     doc["images"] = [dict(img) for img in doc["images"]]
     photos = []
     for img in doc["images"]:
-        ok, data = cv2.imencode(
-            ".jpg",
-            cv2.cvtColor(sample.photos[img["view"]], cv2.COLOR_RGB2BGR),
-            [cv2.IMWRITE_JPEG_QUALITY, 93],
-        )
-        if not ok:  # pragma: no cover - OpenCV encodes any uint8 image
-            raise RuntimeError("JPEG encoding failed")
-        photos.append(write_bytes_atomic(folder / "photos" / f"{img['view']}.jpg", data.tobytes()))
+        data = encode_image(sample.photos[img["view"]], "jpeg", quality=93)
+        photos.append(write_bytes_atomic(folder / "photos" / f"{img['view']}.jpg", data))
         img["file"] = f"photos/{img['view']}.jpg"
     marks_path = write_json_atomic(folder / "marks.json", doc)
     write_json_atomic(

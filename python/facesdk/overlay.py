@@ -15,7 +15,7 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
-from ._io import write_bytes_atomic
+from ._io import encode_image, write_bytes_atomic
 from .errors import PhotoError
 from .landmarks import LANDMARK_INDEX
 from .marks import Subject
@@ -124,8 +124,6 @@ def write_overlays(
     paths = []
     for i, view in enumerate(subject.views):
         image = draw_overlay(subject, reconstruction, i, max_size=max_size)
-        ok, data = cv2.imencode(".png", image)
-        if not ok:
-            raise PhotoError(f"{folder}: could not encode the overlay of view {view.view}")
-        paths.append(write_bytes_atomic(folder / f"{i:02d}_{view.view}.png", data.tobytes()))
+        data = encode_image(image, "png", rgb=False)  # drawn in OpenCV's BGR
+        paths.append(write_bytes_atomic(folder / f"{i:02d}_{view.view}.png", data))
     return paths

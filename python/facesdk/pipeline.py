@@ -20,7 +20,7 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
-from ._io import write_bytes_atomic
+from ._io import encode_image, write_bytes_atomic
 from .adapt import adapt
 from .errors import ExportError
 from .head import SurfaceMesh
@@ -28,7 +28,7 @@ from .marks import Subject, load_marks
 from .model import FaceModel
 from .photos import load_photo
 from .reconstruct import Reconstruction, reconstruct
-from .render import Camera, render
+from .render import Camera, SkinTexture, render
 from .texture import build_texture, check_texture_size
 
 __all__ = ["STANDARD_VIEWS", "BuildResult", "LoadedFace", "build", "load_face", "view_camera"]
@@ -57,18 +57,9 @@ class BuildResult:
     previews: list[Path] = field(default_factory=list)
 
 
-def _png(image: NDArray[np.uint8]) -> bytes:
-    channels = image.shape[2] if image.ndim == 3 else 1
-    code = {3: cv2.COLOR_RGB2BGR, 4: cv2.COLOR_RGBA2BGRA}.get(channels)
-    ok, data = cv2.imencode(".png", image if code is None else cv2.cvtColor(image, code))
-    if not ok:  # pragma: no cover - OpenCV encodes any uint8 image
-        raise ExportError("an image could not be encoded as PNG")
-    return bytes(data.tobytes())
-
-
 def write_png(path: str | os.PathLike[str], image: NDArray[np.uint8]) -> Path:
     """Write an RGB or RGBA image as PNG, atomically."""
-    return write_bytes_atomic(path, _png(image))
+    return write_bytes_atomic(path, encode_image(image, "png"))
 
 
 def subject_photos(subject: Subject) -> dict[str, NDArray[np.uint8]]:
@@ -153,18 +144,13 @@ def view_camera(
 
 
 @dataclass(frozen=True, eq=False)
-class _GlbTexture:
-    image: NDArray[np.uint8]
-    iris_colour: NDArray[np.float64] | None
-
-
-@dataclass(frozen=True, eq=False)
 class LoadedFace:
     """A face read back from a GLB that facesdk wrote: enough to render it."""
 
     geometry: SurfaceMesh
     eyes: dict[str, SurfaceMesh]
-    texture: Any
+    texture: SkinTexture | None
+    mouth: dict[str, SurfaceMesh] = field(default_factory=dict)
     targets: dict[str, NDArray[np.float32]] = field(default_factory=dict)
 
 
@@ -207,6 +193,8 @@ def load_face(path: str | os.PathLike[str]) -> LoadedFace:
         if factor is not None:
             iris = np.asarray(factor[:3], np.float64) / 255.0
     if picture is not None:
-        texture = _GlbTexture(np.asarray(picture.convert("RGB"), np.uint8), iris)
-    eyes = {name: surface(m) for name, m in meshes.items() if name != "head" and "_" in name}
-    return LoadedFace(surface(head), eyes, texture)
+        texture = SkinTexture(np.asarray(picture.convert("RGB"), np.uint8), iris)
+    parts = {name: surface(m) for name, m in meshes.items() if name != "head" and "_" in name}
+    eyes = {n: m for n, m in parts.items() if not n.startswith("mouth_")}
+    mouth = {n: m for n, m in parts.items() if n.startswith("mouth_")}
+    return LoadedFace(surface(head), eyes, texture, mouth)

@@ -9,6 +9,7 @@ the texture step and other visibility queries.
 
 from __future__ import annotations
 
+import weakref
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any, Protocol
@@ -17,9 +18,10 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from . import _core
+from ._colour import srgb8
 from .errors import ExportError
 
-__all__ = ["Camera", "CameraLike", "Rendering", "render", "render_mesh"]
+__all__ = ["Camera", "CameraLike", "Rendering", "SkinTexture", "render", "render_mesh"]
 
 
 class CameraLike(Protocol):
@@ -181,46 +183,47 @@ def render_mesh(
     return Rendering(rgba, triangle, bary, depth)
 
 
-def _srgb8(linear: Sequence[float]) -> list[int]:
-    out = []
-    for value in linear:
-        c = min(max(float(value), 0.0), 1.0)
-        s = c * 12.92 if c <= 0.0031308 else 1.055 * c ** (1 / 2.4) - 0.055
-        out.append(round(s * 255))
+#: The atlas of each texture seen (see :func:`_atlas`), while the texture lives: frames
+#: of one face reuse it.
+_ATLASES: weakref.WeakKeyDictionary[Any, tuple[NDArray[np.uint8], NDArray[np.int64]]] = (
+    weakref.WeakKeyDictionary()
+)
+
+
+def _atlas(
+    texture: Any, colours: Mapping[str, Sequence[float]], parts: Sequence[str]
+) -> tuple[NDArray[np.uint8], NDArray[np.int64]]:
+    """Skin, eyes and mouth in one pass need one texture: the skin's (or a texel of the
+    skin colour) with one more row holding the other parts' colours, ``parts`` side by
+    side between ``edges``."""
+    from .head import SKIN  # noqa: PLC0415
+
+    if texture is not None and texture in _ATLASES:
+        return _ATLASES[texture]
+    if texture is not None:
+        skin_tex = np.asarray(texture.image, np.uint8)[..., :3]
+    else:
+        skin_tex = np.array([[srgb8(SKIN[:3])]], np.uint8)
+    if skin_tex.shape[1] < len(parts):
+        skin_tex = np.repeat(skin_tex, -(-len(parts) // skin_tex.shape[1]), axis=1)
+    width = skin_tex.shape[1]
+    edges = np.linspace(0, width, len(parts) + 1).round().astype(np.int64)
+    part_row = np.zeros((1, width, 3), np.uint8)
+    for k, part in enumerate(parts):
+        part_row[0, edges[k] : edges[k + 1]] = srgb8(colours[part][:3])
+    out = (np.concatenate([skin_tex, part_row], axis=0), edges)
+    if texture is not None:
+        _ATLASES[texture] = out
     return out
 
 
-def eye_mesh(
-    eyes: Mapping[str, Any], colours: Mapping[str, Sequence[float]]
-) -> tuple[
-    NDArray[np.float32],
-    NDArray[np.uint32],
-    NDArray[np.float32],
-    NDArray[np.float32],
-    NDArray[np.uint8],
-]:
-    """All eye parts as one mesh whose UVs put each part (sclera, iris, pupil) on its own
-    texel of a 3×1 texture of their linear colours, so the eyes render in one pass.
-    Returns positions, triangles, normals, UVs and the texture."""
-    parts = ("sclera", "iris", "pupil")
-    verts, faces, normals, uvs = [], [], [], []
-    offset = 0
-    for name, eye in eyes.items():
-        k = parts.index(name.split("_")[1])
-        n = len(eye.vertices)
-        verts.append(np.asarray(eye.vertices, np.float32))
-        normals.append(np.asarray(eye.normals, np.float32))
-        faces.append(np.asarray(eye.faces, np.int64) + offset)
-        uvs.append(np.tile(np.array([(k + 0.5) / 3, 0.5], np.float32), (n, 1)))
-        offset += n
-    texture = np.array([[_srgb8(colours[p][:3]) for p in parts]], np.uint8)
-    return (
-        np.concatenate(verts),
-        np.concatenate(faces).astype(np.uint32),
-        np.concatenate(normals),
-        np.concatenate(uvs),
-        texture,
-    )
+@dataclass(frozen=True, eq=False)
+class SkinTexture:
+    """A skin texture image (sRGB, in the skin's UV layout) and the irises' linear
+    colour: what :func:`render` reads from a model's ``texture``."""
+
+    image: NDArray[np.uint8]
+    iris_colour: NDArray[np.float64] | None = None
 
 
 def render(
@@ -231,6 +234,9 @@ def render(
     weights: Mapping[str, float] | None = None,
     lit: bool = False,
     supersample: int = 2,
+    ambient: float | None = None,
+    lights: Sequence[tuple[Sequence[float], float]] | None = None,
+    specular: float | None = None,
 ) -> Rendering:
     """Render a :class:`~facesdk.FaceModel` (skin with its texture, and the eyes) as
     ``camera`` sees it; RGBA with a transparent background, and the skin's visibility
@@ -249,8 +255,11 @@ def render(
     lit
         Shade with the default lights. Off by default: a texture from photos already
         holds the light the photos were taken in.
+    ambient, lights, specular
+        Shading of every part, overriding what ``lit`` chooses (as in
+        :func:`render_mesh`).
     """
-    from .head import EYE_COLOURS, MOUTH_COLOURS, SKIN  # noqa: PLC0415
+    from .head import EYE_COLOURS, MOUTH_COLOURS  # noqa: PLC0415
 
     g = model.geometry
     positions = np.asarray(g.vertices, np.float32)
@@ -265,27 +274,17 @@ def render(
     shading: dict[str, Any] = (
         {"specular": 0.05} if lit else {"specular": 0.0, "ambient": 1.0, "lights": []}
     )
+    for key, value in (("ambient", ambient), ("lights", lights), ("specular", specular)):
+        if value is not None:
+            shading[key] = value
     texture = getattr(model, "texture", None)
     colours = {**EYE_COLOURS, **MOUTH_COLOURS}
     if texture is not None and texture.iris_colour is not None:
         colours["iris"] = (*texture.iris_colour, 1.0)
     extras = {**(getattr(model, "eyes", None) or {}), **(getattr(model, "mouth", None) or {})}
-    # Skin, eyes and mouth in one pass, on one texture: the skin's (or a texel of the
-    # skin colour) with one more row holding the other parts' colours.
-    if texture is not None:
-        skin_tex = np.asarray(texture.image, np.uint8)[..., :3]
-    else:
-        skin_tex = np.array([[_srgb8(SKIN[:3])]], np.uint8)
     parts = ("sclera", "iris", "pupil", "teeth", "cavity")
-    k_parts = len(parts)
-    if skin_tex.shape[1] < k_parts:
-        skin_tex = np.repeat(skin_tex, -(-k_parts // skin_tex.shape[1]), axis=1)
-    rows, width = skin_tex.shape[:2]
-    edges = np.linspace(0, width, k_parts + 1).round().astype(int)
-    part_row = np.zeros((1, width, 3), np.uint8)
-    for k, part in enumerate(parts):
-        part_row[0, edges[k] : edges[k + 1]] = _srgb8(colours[part][:3])
-    atlas = np.concatenate([skin_tex, part_row], axis=0)
+    atlas, edges = _atlas(texture, colours, parts)
+    rows, width = atlas.shape[0] - 1, atlas.shape[1]
     squeeze = rows / (rows + 1)
     skin_uv = np.asarray(g.uvs, np.float32) * np.array([1.0, squeeze], np.float32)
     v_parts, f_parts, n_parts, uv_parts = (

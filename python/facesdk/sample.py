@@ -17,11 +17,12 @@ import numpy as np
 from numpy.typing import NDArray
 
 from .adapt import adapt
-from .head import EYE_COLOURS, generic_head
+from .head import generic_head
 from .model import FaceModel
-from .render import Camera, eye_mesh, render_mesh
+from .pipeline import LoadedFace
+from .render import Camera, SkinTexture, render
 from .synthetic import SyntheticSubject, synthetic_subject
-from .texture import _push_pull, _uv_raster, linear_to_srgb, srgb_to_linear
+from .texture import _layout, _push_pull, linear_to_srgb, srgb_to_linear
 
 __all__ = ["PhotographedSubject", "photographed_subject", "procedural_skin"]
 
@@ -79,11 +80,10 @@ def procedural_skin(rng: np.random.Generator, *, size: int = 1024) -> tuple[F32,
     layout, and its iris colour; painted on the generic head's surface points (mm)."""
     head = generic_head()
     g = head.geometry
-    tri_map, bary = _uv_raster(g.uvs, g.faces, size)
-    covered = tri_map >= 0
-    rows, cols = np.nonzero(covered)
-    corner = g.faces[tri_map[rows, cols]].astype(np.int64)
-    b = bary[rows, cols]
+    layout = _layout(g.uvs, g.faces, head.regions, size, 4)
+    rows, cols = layout.rows, layout.cols
+    corner = layout.corner.astype(np.int64)
+    b = layout.bary
     v = g.vertices.astype(np.float32) * 1000.0
     p = (
         (1 - b[:, :1] - b[:, 1:]) * v[corner[:, 0]]
@@ -159,7 +159,9 @@ def procedural_skin(rng: np.random.Generator, *, size: int = 1024) -> tuple[F32,
 
     image = np.zeros((size, size, 3), np.float32)
     image[rows, cols] = np.clip(colour, 0.0, 1.0)
-    image = _push_pull(image, covered.astype(np.float32))
+    covered = np.zeros((size, size), np.float32)
+    covered[rows, cols] = 1.0
+    image = _push_pull(image, covered)
     iris = (_IRIS[rng.integers(len(_IRIS))] * rng.uniform(0.8, 1.2, 3)).astype(np.float32)
     return image, iris
 
@@ -199,9 +201,14 @@ def photographed_subject(
     truth = adapt(subject.points)
     skin, iris = procedural_skin(rng, size=texture_size)
     texture = np.round(linear_to_srgb(skin) * 255).astype(np.uint8)
-    eyes_colour: dict[str, tuple[float, ...]] = dict(EYE_COLOURS)
-    eyes_colour["iris"] = (float(iris[0]), float(iris[1]), float(iris[2]), 1.0)
-    ev, ef, en, euv, eye_texture = eye_mesh(truth.eyes, eyes_colour)
+    # The true head as the photos show it: skin with the true texture, eyes with the
+    # true iris colour, the (closed) mouth.
+    look = LoadedFace(
+        truth.geometry,
+        truth.eyes,
+        SkinTexture(texture, iris.astype(np.float64)),
+        mouth=truth.mouth,
+    )
     photos: dict[str, NDArray[np.uint8]] = {}
     exposure: dict[str, NDArray[np.float64]] = {}
     # A room light fixed to the head: above and in front, a little to the left (the
@@ -211,44 +218,10 @@ def photographed_subject(
     background = np.array([0.55, 0.58, 0.62]) * rng.uniform(0.6, 1.1)
     for cam in subject.cameras:
         view = Camera(cam.rotation, cam.translation, cam.focal_px, cam.width, cam.height)
-        light = (cam.rotation @ key, 0.35 if lit else 0.0)
-        ambient = 0.75 if lit else 1.0
-        layers = [
-            render_mesh(
-                truth.geometry.vertices,
-                truth.geometry.faces,
-                view,
-                normals=truth.geometry.normals,
-                uvs=truth.geometry.uvs,
-                texture=texture,
-                specular=0.0,
-                ambient=ambient,
-                lights=[light],
-            )
-        ]
-        layers.append(
-            render_mesh(
-                ev,
-                ef,
-                view,
-                normals=en,
-                uvs=euv,
-                texture=eye_texture,
-                specular=0.3,
-                ambient=ambient,
-                lights=[light],
-            )
-        )
-        image = np.zeros((cam.height, cam.width, 3), np.float32)
-        depth = np.full((cam.height, cam.width), np.inf, np.float32)
-        alpha = np.zeros((cam.height, cam.width), np.float32)
-        for layer in layers:
-            nearer = layer.depth < depth
-            rgb = layer.rgba[..., :3].astype(np.float32) / 255.0
-            a = layer.rgba[..., 3].astype(np.float32) / 255.0
-            image[nearer] = rgb[nearer]
-            alpha[nearer] = np.maximum(alpha[nearer], a[nearer])
-            depth[nearer] = layer.depth[nearer]
+        light = ([float(c) for c in cam.rotation @ key], 0.35 if lit else 0.0)
+        out = render(look, view, ambient=0.75 if lit else 1.0, lights=[light], specular=0.0)
+        image = out.rgba[..., :3].astype(np.float32) / 255.0
+        alpha = out.rgba[..., 3].astype(np.float32) / 255.0
         gain = rng.normal(1.0, exposure_spread) * rng.normal(1.0, exposure_spread / 3, 3)
         gain = np.clip(gain, 0.6, 1.5)
         exposure[cam.view] = gain

@@ -45,6 +45,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from . import _core
+from ._colour import linear_to_srgb, srgb_to_linear
+from ._io import encode_image
 from .errors import TextureError
 from .head import REGIONS
 from .render import Camera, CameraLike, render_mesh
@@ -70,22 +72,6 @@ DEPTH_TOLERANCE_M = 1.0e-3
 DEPTH_MAP_PX = 1024
 #: Iris radius on the eyeball (metres; the human iris is about 11.8 mm across).
 IRIS_RADIUS_M = 5.9e-3
-
-
-def srgb_to_linear(c: NDArray[Any]) -> F32:
-    """sRGB values in [0, 1] to linear light (IEC 61966-2-1)."""
-    c = np.asarray(c, dtype=np.float32)
-    out: F32 = np.where(c <= 0.04045, c / 12.92, ((c + 0.055) / 1.055) ** 2.4).astype(np.float32)
-    return out
-
-
-def linear_to_srgb(c: NDArray[Any]) -> F32:
-    """Linear light in [0, 1] to sRGB values (IEC 61966-2-1)."""
-    c = np.clip(np.asarray(c, dtype=np.float32), 0.0, 1.0)
-    out: F32 = np.where(c <= 0.0031308, c * 12.92, 1.055 * np.power(c, 1 / 2.4) - 0.055).astype(
-        np.float32
-    )
-    return out
 
 
 @dataclass(frozen=True, eq=False)
@@ -126,21 +112,11 @@ class Texture:
 
     def png_bytes(self) -> bytes:
         """The image as PNG."""
-        ok, data = cv2.imencode(".png", cv2.cvtColor(self.image, cv2.COLOR_RGB2BGR))
-        if not ok:  # pragma: no cover - OpenCV encodes any uint8 image
-            raise TextureError("the texture could not be encoded as PNG")
-        return bytes(data.tobytes())
+        return encode_image(self.image, "png")
 
     def jpeg_bytes(self, quality: int = 92) -> bytes:
         """The image as JPEG (smaller files for messaging)."""
-        ok, data = cv2.imencode(
-            ".jpg",
-            cv2.cvtColor(self.image, cv2.COLOR_RGB2BGR),
-            [cv2.IMWRITE_JPEG_QUALITY, int(quality)],
-        )
-        if not ok:  # pragma: no cover
-            raise TextureError("the texture could not be encoded as JPEG")
-        return bytes(data.tobytes())
+        return encode_image(self.image, "jpeg", quality=quality)
 
 
 # ---------------------------------------------------------------------------------------

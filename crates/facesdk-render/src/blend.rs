@@ -20,7 +20,8 @@ pub struct ViewColours<'a> {
     pub seen: &'a [bool],
 }
 
-/// Separable Gaussian blur of a `size`×`size` grid, edges repeated.
+/// Separable Gaussian blur of a `size`×`size` grid, edges repeated: a pass along the
+/// rows, then one along the columns.
 fn blur(grid: &mut [f64], size: usize, sigma: f64) {
     let radius = (3.0 * sigma).ceil() as i64;
     let kernel: Vec<f64> = (-radius..=radius)
@@ -28,26 +29,23 @@ fn blur(grid: &mut [f64], size: usize, sigma: f64) {
         .collect();
     let total: f64 = kernel.iter().sum();
     let kernel: Vec<f64> = kernel.iter().map(|k| k / total).collect();
-    let last = size as i64 - 1;
     let mut tmp = vec![0.0; grid.len()];
-    for r in 0..size {
-        for c in 0..size {
+    blur_pass(grid, &mut tmp, size, &kernel, (size, 1));
+    blur_pass(&tmp, grid, size, &kernel, (1, size));
+}
+
+/// One 1-D pass of [`blur`]: sample i of line l is at `l * strides.0 + i * strides.1`.
+fn blur_pass(src: &[f64], dst: &mut [f64], size: usize, kernel: &[f64], strides: (usize, usize)) {
+    let radius = (kernel.len() / 2) as i64;
+    let last = size as i64 - 1;
+    for line in 0..size {
+        for i in 0..size {
             let mut acc = 0.0;
             for (j, k) in kernel.iter().enumerate() {
-                let cc = (c as i64 + j as i64 - radius).clamp(0, last) as usize;
-                acc += k * grid[r * size + cc];
+                let ii = (i as i64 + j as i64 - radius).clamp(0, last) as usize;
+                acc += k * src[line * strides.0 + ii * strides.1];
             }
-            tmp[r * size + c] = acc;
-        }
-    }
-    for r in 0..size {
-        for c in 0..size {
-            let mut acc = 0.0;
-            for (j, k) in kernel.iter().enumerate() {
-                let rr = (r as i64 + j as i64 - radius).clamp(0, last) as usize;
-                acc += k * tmp[rr * size + c];
-            }
-            grid[r * size + c] = acc;
+            dst[line * strides.0 + i * strides.1] = acc;
         }
     }
 }

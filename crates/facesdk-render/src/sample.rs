@@ -104,6 +104,22 @@ fn bilinear(photo: &Photo<'_>, table: &[f32; 256], x: f32, y: f32) -> [f32; 3] {
     out
 }
 
+/// An image's buffer holds `width`×`height`×`channels` values, and is not empty.
+fn check_image(
+    what: &str,
+    len: usize,
+    width: u32,
+    height: u32,
+    channels: usize,
+) -> Result<(), RenderError> {
+    if width == 0 || height == 0 || len != width as usize * height as usize * channels {
+        return Err(RenderError::BadSettings(format!(
+            "{what}: {len} values for {width}x{height} pixels of {channels} channel(s)"
+        )));
+    }
+    Ok(())
+}
+
 /// Visibility, viewing-angle weight and colour of every texel in one photo.
 ///
 /// # Errors
@@ -144,28 +160,8 @@ pub fn sample_texels(
             count,
         });
     }
-    if depth.depth.len() != depth.width as usize * depth.height as usize
-        || depth.width == 0
-        || depth.height == 0
-    {
-        return Err(RenderError::BadSettings(format!(
-            "depth map: {} values for {}x{} pixels",
-            depth.depth.len(),
-            depth.width,
-            depth.height
-        )));
-    }
-    if photo.pixels.len() != photo.width as usize * photo.height as usize * 3
-        || photo.width == 0
-        || photo.height == 0
-    {
-        return Err(RenderError::BadSettings(format!(
-            "photo: {} bytes for {}x{} RGB pixels",
-            photo.pixels.len(),
-            photo.width,
-            photo.height
-        )));
-    }
+    check_image("depth map", depth.depth.len(), depth.width, depth.height, 1)?;
+    check_image("photo", photo.pixels.len(), photo.width, photo.height, 3)?;
     let table = srgb_table();
     let centre = -(camera.rotation.transpose() * camera.translation);
     let (cw, ch) = (camera.width as f32, camera.height as f32);
