@@ -265,6 +265,7 @@ def test_renders_back_at_the_photos_cameras(
         mine = _compare(job, job.model, cam, truth)
         alone = _compare(job, job.front_only, cam, truth)
         paper = _compare(job, job.paper, cam, truth)
+        print(f"\n{name}: {mine:.2f} dB, front photo alone {alone:.2f}, paper's blend {paper:.2f}")
         assert mine > 24.0, name
         assert mine > paper + 0.2, name  # the extensions help in every view
         if name in ("right", "left"):
@@ -288,6 +289,7 @@ def test_renders_between_the_photos_better_than_the_front_photo_alone(
         mine = _compare(job, job.model, cam, truth)
         alone = _compare(job, job.front_only, cam, truth)
         paper = _compare(job, job.paper, cam, truth)
+        print(f"\n{name}: {mine:.2f} dB, front photo alone {alone:.2f}, paper's blend {paper:.2f}")
         assert mine > 27.0, name
         assert mine > paper + 0.5, name
         assert mine > alone + (2.0 if "20" not in name else 0.3), name
@@ -338,9 +340,14 @@ def test_no_seam_at_region_borders(
         # Regions meeting in the band: the front with the forehead, chin and sides.
         assert len(set(region[band].tolist())) >= 3, name
         g = _gradient(ours.rgba[..., :3])[band].mean()
-        assert g < 0.9 * _gradient(truth.rgba[..., :3])[band].mean(), name
+        g_truth = _gradient(truth.rgba[..., :3])[band].mean()
+        assert g < 0.9 * g_truth, name
 
         ratios.append(_seam(ours, truth, band) / _seam(paper, truth, band))
+        print(
+            f"\n{name}: border gradient {g / g_truth:.2f} of the scan's, "
+            f"seam {ratios[-1]:.2f} of the paper's"
+        )
         assert ratios[-1] < 0.95, name
     assert np.mean(ratios) < 0.9
     assert set(REGIONS) >= {"front", "forehead", "chin"}

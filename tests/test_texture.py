@@ -46,7 +46,9 @@ def test_the_known_texture_comes_back(unlit: PhotographedSubject) -> None:
     tex = facesdk.build_texture(unlit.model, unlit.subject.cameras, unlit.photos, size=1024)
     truth = cv2.resize(unlit.texture, (1024, 1024), interpolation=cv2.INTER_AREA)
     assert tex.seen.mean() > 0.5
-    assert _psnr(tex.image[tex.seen], truth[tex.seen]) > 40.0
+    psnr = _psnr(tex.image[tex.seen], truth[tex.seen])
+    print(f"\nknown skin from true cameras: {psnr:.1f} dB over the seen texels")
+    assert psnr > 40.0
     # Each region's own texels, from its own photo.
     for k, name in enumerate(tex.views):
         mine = tex.seen & (tex.source == k)
@@ -89,6 +91,7 @@ def test_renders_back_like_the_photos_better_than_the_front_photo_alone(
         photo8 = np.round(facesdk.texture.linear_to_srgb(linear) * 255)
         mine = _psnr(ours.rgba[..., :3][inside], photo8[inside])
         theirs = _psnr(alone.rgba[..., :3][inside], photo8[inside])
+        print(f"\n{view.view}: {mine:.1f} dB, front photo alone {theirs:.1f} dB")
         assert mine > 28.0, view.view
         if view.view == "front":
             assert mine > theirs - 0.5
