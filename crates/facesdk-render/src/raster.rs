@@ -468,10 +468,11 @@ pub fn render(
     rasterize(mesh, &hi, o, &mut fine);
     let mut rgba = vec![0u8; w * h * 4];
     rgba.par_chunks_mut(w * 4).enumerate().for_each(|(y, row)| {
+        // Reused for every pixel of the row: only its first `n_groups` entries are read.
+        let mut groups: [(i32, u32, f32, f32); 64] = [(-1, 0, 0.0, 0.0); 64];
         for x in 0..w {
             // Samples of one triangle are shaded once, at their mean barycentrics: the
             // edges stay antialiased, and inner pixels cost one shading, not ss².
-            let mut groups: [(i32, u32, f32, f32); 64] = [(-1, 0, 0.0, 0.0); 64];
             let mut n_groups = 0usize;
             let mut covered = 0usize;
             for sy in 0..ss {
