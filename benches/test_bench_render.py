@@ -1,9 +1,9 @@
 """Rendering side by side with an OpenCV painter's-algorithm renderer, in one process.
 
-Run with ``make bench``. A 20 480-triangle sphere at 512×512: facesdk with 4×
-supersampling (z-buffer, smooth shading, visibility buffers) against the usual Python
-shortcut, triangles sorted back to front and filled flat with ``cv2.fillConvexPoly``
-(no antialiasing, no z-buffer). Printed: medians and the ratio.
+Run with ``make bench``. A 20 480-triangle sphere and the default head at 512×512:
+facesdk with 4× supersampling (z-buffer, smooth shading, visibility buffers) against
+the usual Python shortcut, triangles sorted back to front and filled flat with
+``cv2.fillConvexPoly`` (no antialiasing, no z-buffer). Printed: medians and the ratio.
 """
 
 from __future__ import annotations
@@ -61,15 +61,26 @@ def test_render_side_by_side() -> None:
 
 
 def test_render_the_default_head() -> None:
-    """The issue's case: the default generic head (skin and eyes), 512×512, 4× AA."""
+    """The issue's case: the default generic head (skin, eyes and mouth), 512×512, 4× AA,
+    through ``facesdk.render``; the painter draws the same triangles. The goal (50 ms)
+    holds for the median."""
     from facesdk.head import generic_head
     from facesdk.pipeline import view_camera
 
     head = generic_head()
     cam = view_camera("three-quarter-left", size=(512, 512))
-    times = _times(lambda: facesdk.render(head, cam, lit=True))
-    print(
-        f"\nrender 512x512, the default head ({len(head.geometry.faces)} skin triangles and "
-        f"the eyes), 4x AA: median {np.median(times) * 1e3:.1f} ms, best {times.min() * 1e3:.1f} ms"
+    parts = [head.geometry, *head.eyes.values(), *head.mouth.values()]
+    offsets = np.cumsum([0] + [len(p.vertices) for p in parts])
+    v = np.concatenate([p.vertices for p in parts]).astype(np.float64)
+    f = np.concatenate(
+        [np.asarray(p.faces, np.int64) + o for p, o in zip(parts, offsets[:-1], strict=True)]
     )
-    assert times.min() < 0.050
+    times = _times(lambda: facesdk.render(head, cam, lit=True))
+    peer_t = _times(lambda: painter(v, f, cam))
+    ours, peer = float(np.median(times)), float(np.median(peer_t))
+    print(
+        f"\nrender 512x512, the default head ({len(f)} triangles: skin, eyes, mouth), "
+        f"facesdk (4x AA) median {ours * 1e3:.1f} ms (best {times.min() * 1e3:.1f}), "
+        f"OpenCV painter (no AA) {peer * 1e3:.1f} ms, ratio {ours / peer:.3f}"
+    )
+    assert ours < 0.050

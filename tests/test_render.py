@@ -83,3 +83,38 @@ def test_bad_input_is_an_export_error() -> None:
         facesdk.render_mesh(sphere.vertices, sphere.faces, FRONT, texture=np.zeros((4, 4)))
     with pytest.raises(ExportError, match="supersample"):
         facesdk.render_mesh(sphere.vertices, sphere.faces, FRONT, supersample=0)
+
+
+def test_renders_of_another_model_show_its_parts_and_texture() -> None:
+    """Frames of one model share their scene; a model with other parts or another
+    texture is drawn with those, however many models came between."""
+    from dataclasses import replace
+    from types import SimpleNamespace
+
+    from facesdk.head import generic_head
+    from facesdk.pipeline import view_camera
+    from facesdk.render import SkinTexture
+
+    head = generic_head()
+    cam = view_camera("front", size=(160, 160))
+    first = facesdk.render(head, cam)
+    assert np.array_equal(facesdk.render(head, cam).rgba, first.rgba)
+    no_eyes = facesdk.render(replace(head, eyes={}), cam)
+    changed = np.abs(no_eyes.rgba.astype(int) - first.rgba).max(axis=2) > 40
+    # The eyes cover about 2 × 10 × 5 pixels at this size.
+    assert 40 < changed.sum() < 400
+
+    def textured(colour: tuple[int, int, int]) -> SimpleNamespace:
+        image = np.zeros((64, 64, 3), np.uint8)
+        image[:] = colour
+        return SimpleNamespace(
+            geometry=head.geometry,
+            eyes=head.eyes,
+            mouth=head.mouth,
+            texture=SkinTexture(image),
+        )
+
+    for colour in [(200, 40, 40), (40, 200, 40), (40, 40, 200), (90, 90, 90), (200, 40, 40)]:
+        out = facesdk.render(textured(colour), cam)
+        skin = out.triangle >= 0
+        np.testing.assert_allclose(out.rgba[skin][:, :3].mean(axis=0), colour, atol=3)

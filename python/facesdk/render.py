@@ -226,6 +226,79 @@ class SkinTexture:
     iris_colour: NDArray[np.float64] | None = None
 
 
+@dataclass(frozen=True)
+class _Scene:
+    """What a model's renders share, whatever the camera and expression: every part's
+    triangles (as one mesh after the skin's vertices), UVs into one atlas, and the
+    positions and normals of the parts other than the skin."""
+
+    key: tuple[int, tuple[str, ...]]
+    sources: tuple[Any, ...]
+    faces: NDArray[np.uint32]
+    uvs: NDArray[np.float32]
+    positions: NDArray[np.float32]
+    normals: NDArray[np.float32]
+    atlas: NDArray[np.uint8]
+    skin_faces: int
+
+
+#: The scenes of the models rendered last, newest last. An entry holds its sources, so
+#: their ids cannot be reused while it is here.
+_SCENES: list[_Scene] = []
+_SCENES_KEPT = 4
+
+
+def _scene(model: Any) -> _Scene:
+    """The model's :class:`_Scene`, made once for the arrays it comes from: frames of one
+    face (any camera, any expression weights) reuse it. A model's arrays are taken as
+    immutable, as its frozen dataclass says; a new model (``dataclasses.replace``) or a
+    new texture makes a new scene."""
+    from .head import EYE_COLOURS, MOUTH_COLOURS  # noqa: PLC0415
+
+    g = model.geometry
+    texture = getattr(model, "texture", None)
+    extras = {**(getattr(model, "eyes", None) or {}), **(getattr(model, "mouth", None) or {})}
+    key = (len(g.vertices), tuple(extras))
+    sources = (g.faces, g.uvs, texture, *extras.values())
+    for k, scene in enumerate(_SCENES):
+        if scene.key == key and all(a is b for a, b in zip(scene.sources, sources, strict=True)):
+            _SCENES.append(_SCENES.pop(k))
+            return scene
+    colours = {**EYE_COLOURS, **MOUTH_COLOURS}
+    if texture is not None and texture.iris_colour is not None:
+        colours["iris"] = (*texture.iris_colour, 1.0)
+    parts = ("sclera", "iris", "pupil", "teeth", "cavity")
+    atlas, edges = _atlas(texture, colours, parts)
+    rows, width = atlas.shape[0] - 1, atlas.shape[1]
+    squeeze = rows / (rows + 1)
+    f_parts = [np.asarray(g.faces, np.int64)]
+    uv_parts = [np.asarray(g.uvs, np.float32) * np.array([1.0, squeeze], np.float32)]
+    v_parts, n_parts = [np.zeros((0, 3), np.float32)], [np.zeros((0, 3), np.float32)]
+    offset = len(g.vertices)
+    for name, mesh in extras.items():
+        k = parts.index(name.split("_")[1])
+        n = len(mesh.vertices)
+        u = (edges[k] + edges[k + 1]) / 2 / width
+        v_parts.append(np.asarray(mesh.vertices, np.float32))
+        f_parts.append(np.asarray(mesh.faces, np.int64) + offset)
+        n_parts.append(np.asarray(mesh.normals, np.float32))
+        uv_parts.append(np.tile(np.array([u, (rows + 0.5) / (rows + 1)], np.float32), (n, 1)))
+        offset += n
+    scene = _Scene(
+        key=key,
+        sources=sources,
+        faces=np.ascontiguousarray(np.concatenate(f_parts), dtype=np.uint32),
+        uvs=np.ascontiguousarray(np.concatenate(uv_parts), dtype=np.float32),
+        positions=np.ascontiguousarray(np.concatenate(v_parts), dtype=np.float32),
+        normals=np.ascontiguousarray(np.concatenate(n_parts), dtype=np.float32),
+        atlas=atlas,
+        skin_faces=len(g.faces),
+    )
+    _SCENES.append(scene)
+    del _SCENES[:-_SCENES_KEPT]
+    return scene
+
+
 def render(
     model: Any,
     camera: CameraLike,
@@ -259,8 +332,6 @@ def render(
         Shading of every part, overriding what ``lit`` chooses (as in
         :func:`render_mesh`).
     """
-    from .head import EYE_COLOURS, MOUTH_COLOURS  # noqa: PLC0415
-
     g = model.geometry
     positions = np.asarray(g.vertices, np.float32)
     if weights:
@@ -277,45 +348,19 @@ def render(
     for key, value in (("ambient", ambient), ("lights", lights), ("specular", specular)):
         if value is not None:
             shading[key] = value
-    texture = getattr(model, "texture", None)
-    colours = {**EYE_COLOURS, **MOUTH_COLOURS}
-    if texture is not None and texture.iris_colour is not None:
-        colours["iris"] = (*texture.iris_colour, 1.0)
-    extras = {**(getattr(model, "eyes", None) or {}), **(getattr(model, "mouth", None) or {})}
-    parts = ("sclera", "iris", "pupil", "teeth", "cavity")
-    atlas, edges = _atlas(texture, colours, parts)
-    rows, width = atlas.shape[0] - 1, atlas.shape[1]
-    squeeze = rows / (rows + 1)
-    skin_uv = np.asarray(g.uvs, np.float32) * np.array([1.0, squeeze], np.float32)
-    v_parts, f_parts, n_parts, uv_parts = (
-        [positions],
-        [np.asarray(g.faces, np.int64)],
-        [np.asarray(g.normals, np.float32)],
-        [skin_uv],
-    )
-    offset = len(positions)
-    for name, mesh in extras.items():
-        k = parts.index(name.split("_")[1])
-        n = len(mesh.vertices)
-        u = (edges[k] + edges[k + 1]) / 2 / width
-        v_parts.append(np.asarray(mesh.vertices, np.float32))
-        f_parts.append(np.asarray(mesh.faces, np.int64) + offset)
-        n_parts.append(np.asarray(mesh.normals, np.float32))
-        uv_parts.append(np.tile(np.array([u, (rows + 0.5) / (rows + 1)], np.float32), (n, 1)))
-        offset += n
+    scene = _scene(model)
     out = render_mesh(
-        np.concatenate(v_parts),
-        np.concatenate(f_parts),
+        np.concatenate([positions, scene.positions]),
+        scene.faces,
         camera,
         size=size,
-        normals=np.concatenate(n_parts),
-        uvs=np.concatenate(uv_parts),
-        texture=atlas,
+        normals=np.concatenate([np.asarray(g.normals, np.float32), scene.normals]),
+        uvs=scene.uvs,
+        texture=scene.atlas,
         color=(1.0, 1.0, 1.0),
         supersample=supersample,
         **shading,
     )
     # The visibility buffer names skin triangles only (eye triangles read as -1).
-    skin_faces = len(g.faces)
-    triangle = np.where(out.triangle < skin_faces, out.triangle, -1).astype(np.int32)
+    triangle = np.where(out.triangle < scene.skin_faces, out.triangle, -1).astype(np.int32)
     return Rendering(out.rgba, triangle, out.barycentric, out.depth)

@@ -148,24 +148,12 @@ pub struct Rendered {
     pub height: u32,
 }
 
-/// A band of rows: its first row and its slices of depth, triangle and barycentrics.
-type Band<'a> = (usize, &'a mut [f32], &'a mut [i32], &'a mut [[f32; 2]]);
-
 struct Screen {
     /// Per vertex: pixel position (of the sample grid), 1/z, camera-frame normal.
     xy: Vec<Vec2>,
     inv_z: Vec<f32>,
     normal: Vec<Vec3>,
     cam: Vec<Vec3>,
-}
-
-/// One sample buffer (the supersampled grid, or the output grid for visibility).
-struct Buffers {
-    width: usize,
-    height: usize,
-    depth: Vec<f32>,
-    triangle: Vec<i32>,
-    bary: Vec<[f32; 2]>,
 }
 
 fn validate(mesh: &RenderMesh<'_>, cam: &Camera, o: &RenderOptions) -> Result<(), RenderError> {
@@ -259,13 +247,147 @@ fn edge(a: Vec2, b: Vec2, p: Vec2) -> f32 {
     (b.x - a.x) * (p.y - a.y) - (b.y - a.y) * (p.x - a.x)
 }
 
-/// Rasterizes every triangle into `buf` (depth test, nearest wins), rows split into
-/// bands processed in parallel.
-fn rasterize(mesh: &RenderMesh<'_>, s: &Screen, o: &RenderOptions, buf: &mut Buffers) {
-    let (w, h) = (buf.width, buf.height);
-    // Triangles that survive culling, with their pixel bounding boxes.
-    let tris: Vec<(usize, [usize; 3], f32, f32, f32, f32)> = mesh
-        .triangles
+/// A triangle that survived culling: its index, corners, and bounding box in the
+/// supersampled grid's pixel units, clamped to the image.
+#[derive(Debug, Clone, Copy)]
+struct Prepared {
+    index: u32,
+    corners: [u32; 3],
+    lo: Vec2,
+    hi: Vec2,
+}
+
+/// A lattice of sample points in the supersampled grid's units: sample `k` along an
+/// axis sits at `k * step + offset`.
+#[derive(Debug, Clone, Copy)]
+struct Lattice {
+    step: f32,
+    offset: f32,
+}
+
+impl Lattice {
+    /// The supersampled grid's own samples, at the centres of its pixels.
+    const FINE: Self = Self {
+        step: 1.0,
+        offset: 0.5,
+    };
+
+    /// The samples whose position lies in `[lo, hi]`, clamped to `0..n` (rounding can
+    /// add a sample at either end, never lose one).
+    fn range(self, lo: f32, hi: f32, n: usize) -> std::ops::Range<usize> {
+        // Casts instead of `ceil`/`floor`, which are calls without SSE4.1: the
+        // bounds are clamped at 0 first, and a cast truncates toward zero.
+        let first = ((lo - self.offset) / self.step - 1e-3).max(0.0);
+        let first = first as usize + usize::from(first > (first as usize) as f32);
+        let last = ((hi - self.offset) / self.step + 1e-3).max(-1.0) + 1.0;
+        first..(last as usize).min(n)
+    }
+}
+
+/// The samples of one band of rows of a lattice: depth, triangle and barycentrics.
+struct Samples<'a> {
+    /// Samples per row.
+    width: usize,
+    /// The band's first row of the whole lattice.
+    first_row: usize,
+    depth: &'a mut [f32],
+    triangle: &'a mut [i32],
+    bary: &'a mut [[f32; 2]],
+}
+
+impl Samples<'_> {
+    fn clear(&mut self) {
+        self.depth.fill(f32::INFINITY);
+        self.triangle.fill(-1);
+    }
+
+    /// Draws one triangle into the band (depth test, nearest wins).
+    fn draw(&mut self, t: &Prepared, s: &Screen, lat: Lattice) {
+        let rows = self.depth.len() / self.width;
+        let ys = lat.range(t.lo.y, t.hi.y, self.first_row + rows);
+        let xs = lat.range(t.lo.x, t.hi.x, self.width);
+        let ys = ys.start.max(self.first_row)..ys.end;
+        if ys.is_empty() || xs.is_empty() {
+            return;
+        }
+        let [a, b, c] = t.corners.map(|k| k as usize);
+        let (p, q, r) = (s.xy[a], s.xy[b], s.xy[c]);
+        let inv_area = 1.0 / edge(p, q, r);
+        let (za, zb, zc) = (s.inv_z[a], s.inv_z[b], s.inv_z[c]);
+        // Along a row the weights change by a constant step: each row starts from its
+        // exact values, then adds.
+        let step = lat.step * inv_area;
+        let (da, db, dc) = ((q.y - r.y) * step, (r.y - p.y) * step, (p.y - q.y) * step);
+        let x0 = xs.start as f32 * lat.step + lat.offset;
+        for y in ys {
+            let start = Vec2::new(x0, y as f32 * lat.step + lat.offset);
+            // Barycentric weights of a, b, c (same sign as area inside).
+            let mut wa = edge(q, r, start) * inv_area;
+            let mut wb = edge(r, p, start) * inv_area;
+            let mut wc = edge(p, q, start) * inv_area;
+            let row = (y - self.first_row) * self.width;
+            let span = row + xs.start..row + xs.end;
+            let samples = self.depth[span.clone()]
+                .iter_mut()
+                .zip(&mut self.triangle[span.clone()])
+                .zip(&mut self.bary[span]);
+            for ((depth, triangle), bary) in samples {
+                // Without branches: whether a sample is inside changes too often in
+                // small triangles for a branch to be predicted, so every sample is
+                // written back, with its old values where the triangle loses.
+                let inside = (wa >= 0.0) & (wb >= 0.0) & (wc >= 0.0);
+                let z = 1.0 / (wa * za + wb * zb + wc * zc);
+                let take = inside & (z < *depth);
+                *depth = if take { z } else { *depth };
+                *triangle = if take { t.index as i32 } else { *triangle };
+                // Perspective-correct weights of b and c.
+                *bary = if take {
+                    [wb * zb * z, wc * zc * z]
+                } else {
+                    *bary
+                };
+                wa += da;
+                wb += db;
+                wc += dc;
+            }
+        }
+    }
+}
+
+/// One worker's buffers for a band of the supersampled grid, kept between renders.
+#[derive(Default)]
+struct Scratch {
+    depth: Vec<f32>,
+    triangle: Vec<i32>,
+    bary: Vec<[f32; 2]>,
+}
+
+impl Scratch {
+    fn samples(&mut self, width: usize, rows: usize, first_row: usize) -> Samples<'_> {
+        let n = width * rows;
+        self.depth.resize(n, f32::INFINITY);
+        self.triangle.resize(n, -1);
+        self.bary.resize(n, [0.0; 2]);
+        let mut out = Samples {
+            width,
+            first_row,
+            depth: &mut self.depth[..n],
+            triangle: &mut self.triangle[..n],
+            bary: &mut self.bary[..n],
+        };
+        out.clear();
+        out
+    }
+}
+
+thread_local! {
+    static SCRATCH: std::cell::RefCell<Scratch> = std::cell::RefCell::new(Scratch::default());
+}
+
+/// The triangles that survive near-plane clipping and culling, with their bounding
+/// boxes, in mesh order (so equal depths resolve the same way in every band).
+fn prepare(mesh: &RenderMesh<'_>, s: &Screen, o: &RenderOptions, size: Vec2) -> Vec<Prepared> {
+    mesh.triangles
         .iter()
         .enumerate()
         .filter_map(|(i, t)| {
@@ -274,80 +396,22 @@ fn rasterize(mesh: &RenderMesh<'_>, s: &Screen, o: &RenderOptions, buf: &mut Buf
                 return None;
             }
             let area = edge(s.xy[a], s.xy[b], s.xy[c]);
-            // Counter-clockwise in the model is clockwise... on a y-down screen a front
-            // face has negative signed area in this edge function.
+            // Counter-clockwise in the model is clockwise on the y-down screen: a
+            // front face has negative signed area in this edge function.
             if area == 0.0 || !area.is_finite() || (o.cull_back_faces && area > 0.0) {
                 return None;
             }
             let (p, q, r) = (s.xy[a], s.xy[b], s.xy[c]);
-            let x0 = p.x.min(q.x).min(r.x).floor().max(0.0);
-            let x1 = p.x.max(q.x).max(r.x).ceil().min(w as f32);
-            let y0 = p.y.min(q.y).min(r.y).floor().max(0.0);
-            let y1 = p.y.max(q.y).max(r.y).ceil().min(h as f32);
-            (x0 < x1 && y0 < y1).then_some((i, [a, b, c], x0, x1, y0, y1))
+            let lo = p.min(q).min(r).max(Vec2::ZERO);
+            let hi = p.max(q).max(r).min(size);
+            (lo.x < hi.x && lo.y < hi.y).then_some(Prepared {
+                index: i as u32,
+                corners: *t,
+                lo,
+                hi,
+            })
         })
-        .collect();
-    let band = 16usize;
-    // Each band's triangles, so a band looks only at what reaches it.
-    let n_bands = h.div_ceil(band);
-    let mut per_band: Vec<Vec<u32>> = vec![Vec::new(); n_bands];
-    for (k, t) in tris.iter().enumerate() {
-        let first = (t.4 as usize) / band;
-        let last = ((t.5 as usize).saturating_sub(1) / band).min(n_bands - 1);
-        for list in &mut per_band[first..=last] {
-            list.push(k as u32);
-        }
-    }
-    let bands: Vec<(Band<'_>, &Vec<u32>)> = buf
-        .depth
-        .chunks_mut(band * w)
-        .zip(buf.triangle.chunks_mut(band * w))
-        .zip(buf.bary.chunks_mut(band * w))
-        .enumerate()
-        .map(|(k, ((d, t), b))| (k * band, d, t, b))
-        .zip(per_band.iter())
-        .collect();
-    bands
-        .into_par_iter()
-        .for_each(|((row0, depth, tri_buf, bary), mine)| {
-            let rows = depth.len() / w;
-            let (band_y0, band_y1) = (row0 as f32, (row0 + rows) as f32);
-            for &k in mine {
-                let (i, [a, b, c], x0, x1, y0, y1) = tris[k as usize];
-                if y1 <= band_y0 || y0 >= band_y1 {
-                    continue;
-                }
-                let (p, q, r) = (s.xy[a], s.xy[b], s.xy[c]);
-                let area = edge(p, q, r);
-                let inv_area = 1.0 / area;
-                let ys = y0.max(band_y0) as usize;
-                let ye = y1.min(band_y1) as usize;
-                for y in ys..ye {
-                    let py = y as f32 + 0.5;
-                    for x in x0 as usize..x1 as usize {
-                        let pt = Vec2::new(x as f32 + 0.5, py);
-                        // Barycentric weights of a, b, c (same sign as area inside).
-                        let wa = edge(q, r, pt) * inv_area;
-                        let wb = edge(r, p, pt) * inv_area;
-                        let wc = edge(p, q, pt) * inv_area;
-                        if wa < 0.0 || wb < 0.0 || wc < 0.0 {
-                            continue;
-                        }
-                        let iz = wa * s.inv_z[a] + wb * s.inv_z[b] + wc * s.inv_z[c];
-                        let z = 1.0 / iz;
-                        let k = (y - row0) * w + x;
-                        if z < depth[k] {
-                            depth[k] = z;
-                            tri_buf[k] = i as i32;
-                            // Perspective-correct weights of b and c.
-                            let pb = wb * s.inv_z[b] * z;
-                            let pc = wc * s.inv_z[c] * z;
-                            bary[k] = [pb, pc];
-                        }
-                    }
-                }
-            }
-        });
+        .collect()
 }
 
 fn srgb_to_linear(c: f32) -> f32 {
@@ -380,7 +444,8 @@ fn sample(t: &Texture<'_>, table: &[f32; 256], uv: Vec2) -> Vec3 {
     let (w, h) = (t.width as f32, t.height as f32);
     let x = (uv.x * w - 0.5).clamp(0.0, w - 1.0);
     let y = (uv.y * h - 0.5).clamp(0.0, h - 1.0);
-    let (x0, y0) = (x.floor() as u32, y.floor() as u32);
+    // Both are clamped at 0, so a cast is their floor.
+    let (x0, y0) = (x as u32, y as u32);
     let (x1, y1) = ((x0 + 1).min(t.width - 1), (y0 + 1).min(t.height - 1));
     let (fx, fy) = (x - x0 as f32, y - y0 as f32);
     let texel = |xx: u32, yy: u32| {
@@ -396,12 +461,36 @@ fn sample(t: &Texture<'_>, table: &[f32; 256], uv: Vec2) -> Vec3 {
     top.lerp(bottom, fy)
 }
 
+/// Linear light (0..1, in `SRGB_STEPS` steps) to the nearest sRGB byte: a table instead
+/// of a `powf` per channel and pixel. A step is 1/16 383, under a fifth of an sRGB step
+/// even where the curve is steepest, so a byte is at most one off the exact conversion.
+const SRGB_STEPS: usize = 16_383;
+
+fn srgb_encode_table() -> &'static [u8] {
+    static TABLE: std::sync::OnceLock<Vec<u8>> = std::sync::OnceLock::new();
+    TABLE.get_or_init(|| {
+        (0..=SRGB_STEPS)
+            .map(|i| (linear_to_srgb(i as f32 / SRGB_STEPS as f32) * 255.0).round() as u8)
+            .collect()
+    })
+}
+
+#[inline]
+fn encode(table: &[u8], c: f32) -> u8 {
+    table[(c.clamp(0.0, 1.0) * SRGB_STEPS as f32 + 0.5) as usize]
+}
+
 /// Draws a mesh seen by a camera: an antialiased RGBA image (transparent background),
 /// and, at the output resolution, the triangle, barycentrics and depth at each pixel
 /// centre.
 ///
 /// Shading: Lambert from each light plus ambient, and a Blinn–Phong highlight, in linear
 /// light; base colour from the texture (bilinear, sRGB decoded) or the material colour.
+///
+/// The image is made in bands of rows, in parallel: each band rasterizes the triangles
+/// that reach it into a supersampled buffer of its own (small enough to stay in cache),
+/// draws the same triangles at the output pixel centres for the visibility buffer, and
+/// resolves its rows of the image.
 ///
 /// # Errors
 /// [`RenderError`] for mismatched arrays, indices out of range or unusable settings.
@@ -424,17 +513,60 @@ pub fn render(
         srgb_to_linear(mesh.material.color.z),
     );
     let table = srgb_table();
-    let shade = |s: &Screen, t: usize, pb: f32, pc: f32| -> Vec3 {
+    let encode_table = srgb_encode_table();
+    // Below this cosine the highlight is under 1e-5 of its peak: not worth a `powf`.
+    let shininess = mesh.material.shininess;
+    let highlight_from = if mesh.material.specular > 0.0 && shininess > 0.0 {
+        1e-5f32.powf(1.0 / shininess)
+    } else {
+        f32::INFINITY
+    };
+    // Whole exponents (the usual case) by repeated squaring, several times cheaper than
+    // `powf`.
+    let whole = (shininess.fract() == 0.0 && (1.0..=1024.0).contains(&shininess))
+        .then_some(shininess as u32);
+    let power = |x: f32| -> f32 {
+        match whole {
+            Some(mut e) => {
+                let (mut base, mut out) = (x, 1.0);
+                while e > 0 {
+                    if e & 1 == 1 {
+                        out *= base;
+                    }
+                    base *= base;
+                    e >>= 1;
+                }
+                out
+            }
+            None => x.powf(shininess),
+        }
+    };
+    // Unit length without the branches of `normalize_or_zero`: a zero vector stays zero.
+    let unit = |v: Vec3| v * (1.0 / v.length().max(1e-30));
+    let s = project(mesh, cam, ss as f32);
+    let shade = |t: usize, pb: f32, pc: f32| -> Vec3 {
         let [a, b, c] = mesh.triangles[t].map(|k| k as usize);
         let pa = 1.0 - pb - pc;
         let mut n = s.normal[a] * pa + s.normal[b] * pb + s.normal[c] * pc;
         if n.length_squared() < 1e-12 {
             n = (s.cam[b] - s.cam[a]).cross(s.cam[c] - s.cam[a]);
         }
-        let n = n.normalize_or_zero();
+        let n = unit(n);
         let p = s.cam[a] * pa + s.cam[b] * pb + s.cam[c] * pc;
-        let view = (-p).normalize_or_zero();
+        let view = unit(-p);
         let n = if n.dot(view) < 0.0 { -n } else { n };
+        let mut light = o.ambient;
+        let mut highlight = 0.0;
+        for &(l, intensity) in &lights {
+            let d = n.dot(l).max(0.0);
+            light += intensity * d;
+            if d > 0.0 {
+                let cos = n.dot(unit(l + view));
+                if cos > highlight_from {
+                    highlight += intensity * power(cos);
+                }
+            }
+        }
         let albedo = match (mesh.material.texture, mesh.uvs) {
             (Some(tex), Some(uvs)) => {
                 let uv = Vec2::from_array(uvs[a]) * pa
@@ -444,35 +576,99 @@ pub fn render(
             }
             _ => base,
         };
-        let mut light = o.ambient;
-        let mut highlight = 0.0;
-        for &(l, intensity) in &lights {
-            let d = n.dot(l).max(0.0);
-            light += intensity * d;
-            if d > 0.0 {
-                let half = (l + view).normalize_or_zero();
-                highlight += intensity * n.dot(half).max(0.0).powf(mesh.material.shininess);
-            }
-        }
         albedo * light + Vec3::splat(mesh.material.specular * highlight)
     };
-    // The colour image, from the supersampled grid.
-    let hi = project(mesh, cam, ss as f32);
-    let mut fine = Buffers {
-        width: w * ss,
-        height: h * ss,
-        depth: vec![f32::INFINITY; w * ss * h * ss],
-        triangle: vec![-1; w * ss * h * ss],
-        bary: vec![[0.0; 2]; w * ss * h * ss],
-    };
-    rasterize(mesh, &hi, o, &mut fine);
+    let tris = prepare(mesh, &s, o, Vec2::new((w * ss) as f32, (h * ss) as f32));
+    // Output rows per band: about 32k supersamples each.
+    let band = (32_768 / (w * ss * ss)).clamp(1, 16);
+    let n_bands = h.div_ceil(band);
+    let band_height = (band * ss) as f32;
+    let mut per_band: Vec<Vec<u32>> = vec![Vec::new(); n_bands];
+    for (k, t) in tris.iter().enumerate() {
+        let first = (t.lo.y / band_height) as usize;
+        let last = ((t.hi.y / band_height) as usize).min(n_bands - 1);
+        for list in &mut per_band[first.min(last)..=last] {
+            list.push(k as u32);
+        }
+    }
+    // With an odd factor a supersample sits at each pixel centre; with an even one the
+    // centres are a lattice of their own.
+    let centres = (ss % 2 == 0).then_some(Lattice {
+        step: ss as f32,
+        offset: ss as f32 / 2.0,
+    });
     let mut rgba = vec![0u8; w * h * 4];
-    rgba.par_chunks_mut(w * 4).enumerate().for_each(|(y, row)| {
-        // Reused for every pixel of the row: only its first `n_groups` entries are read.
-        let mut groups: [(i32, u32, f32, f32); 64] = [(-1, 0, 0.0, 0.0); 64];
+    let mut triangle = vec![0i32; w * h];
+    let mut barycentric = vec![[0.0f32; 2]; w * h];
+    let mut depth = vec![0.0f32; w * h];
+    rgba.par_chunks_mut(band * w * 4)
+        .zip(triangle.par_chunks_mut(band * w))
+        .zip(barycentric.par_chunks_mut(band * w))
+        .zip(depth.par_chunks_mut(band * w))
+        .zip(per_band.par_iter())
+        .enumerate()
+        .for_each(|(k, ((((rgba, triangle), bary), depth), mine))| {
+            let rows = triangle.len() / w;
+            let mut out = Samples {
+                width: w,
+                first_row: k * band,
+                depth,
+                triangle,
+                bary,
+            };
+            out.clear();
+            SCRATCH.with_borrow_mut(|scratch| {
+                let mut fine = scratch.samples(w * ss, rows * ss, k * band * ss);
+                for &t in mine {
+                    let t = &tris[t as usize];
+                    fine.draw(t, &s, Lattice::FINE);
+                    if let Some(lat) = centres {
+                        out.draw(t, &s, lat);
+                    }
+                }
+                if centres.is_none() {
+                    let c = ss / 2;
+                    for y in 0..rows {
+                        for x in 0..w {
+                            let i = (y * ss + c) * fine.width + x * ss + c;
+                            let o = y * w + x;
+                            out.depth[o] = fine.depth[i];
+                            out.triangle[o] = fine.triangle[i];
+                            // The scratch keeps old weights where nothing was drawn.
+                            if fine.triangle[i] >= 0 {
+                                out.bary[o] = fine.bary[i];
+                            }
+                        }
+                    }
+                }
+                resolve(&fine, rgba, ss, &shade, encode_table);
+            });
+        });
+    Ok(Rendered {
+        rgba,
+        triangle,
+        barycentric,
+        depth,
+        width: cam.width,
+        height: cam.height,
+    })
+}
+
+/// The band's image rows from its supersamples: the samples of one triangle in a pixel
+/// are shaded once, at their mean barycentrics, so the edges stay antialiased and an
+/// inner pixel costs one shading, not one per sample.
+fn resolve(
+    fine: &Samples<'_>,
+    rgba: &mut [u8],
+    ss: usize,
+    shade: &impl Fn(usize, f32, f32) -> Vec3,
+    encode_table: &[u8],
+) {
+    let w = fine.width / ss;
+    // Reused for every pixel: only the first `n_groups` entries are read.
+    let mut groups: [(i32, u32, f32, f32); 64] = [(-1, 0, 0.0, 0.0); 64];
+    for (y, row) in rgba.chunks_mut(w * 4).enumerate() {
         for x in 0..w {
-            // Samples of one triangle are shaded once, at their mean barycentrics: the
-            // edges stay antialiased, and inner pixels cost one shading, not ss².
             let mut n_groups = 0usize;
             let mut covered = 0usize;
             for sy in 0..ss {
@@ -497,42 +693,46 @@ pub fn render(
                     }
                 }
             }
+            if covered == 0 {
+                continue;
+            }
             let mut sum = Vec3::ZERO;
             for &(t, count, pb, pc) in &groups[..n_groups] {
                 let c = count as f32;
-                sum += shade(&hi, t as usize, pb / c, pc / c) * c;
+                sum += shade(t as usize, pb / c, pc / c) * c;
             }
-            if covered > 0 {
-                let c = sum / covered as f32;
-                let alpha = covered as f32 / (ss * ss) as f32;
-                row[4 * x] = (linear_to_srgb(c.x) * 255.0).round() as u8;
-                row[4 * x + 1] = (linear_to_srgb(c.y) * 255.0).round() as u8;
-                row[4 * x + 2] = (linear_to_srgb(c.z) * 255.0).round() as u8;
-                row[4 * x + 3] = (alpha * 255.0).round() as u8;
-            }
+            let c = sum / covered as f32;
+            let alpha = covered as f32 / (ss * ss) as f32;
+            row[4 * x] = encode(encode_table, c.x);
+            row[4 * x + 1] = encode(encode_table, c.y);
+            row[4 * x + 2] = encode(encode_table, c.z);
+            row[4 * x + 3] = (alpha * 255.0 + 0.5) as u8;
         }
-    });
-    // Visibility at the output pixel centres.
-    let (triangle, barycentric, depth) = if ss == 1 {
-        (fine.triangle, fine.bary, fine.depth)
-    } else {
-        let lo = project(mesh, cam, 1.0);
-        let mut out = Buffers {
-            width: w,
-            height: h,
-            depth: vec![f32::INFINITY; w * h],
-            triangle: vec![-1; w * h],
-            bary: vec![[0.0; 2]; w * h],
-        };
-        rasterize(mesh, &lo, o, &mut out);
-        (out.triangle, out.bary, out.depth)
-    };
-    Ok(Rendered {
-        rgba,
-        triangle,
-        barycentric,
-        depth,
-        width: cam.width,
-        height: cam.height,
-    })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_srgb_table_is_at_most_one_off_the_exact_conversion() {
+        let table = srgb_encode_table();
+        let mut off_by_one = 0;
+        let mut previous = 0;
+        for i in 0..=200_000 {
+            let c = i as f32 / 200_000.0;
+            let exact = (linear_to_srgb(c) * 255.0).round() as i32;
+            let got = i32::from(encode(table, c));
+            assert!((got - exact).abs() <= 1, "{c}: {got} against {exact}");
+            off_by_one += usize::from(got != exact);
+            assert!(got >= previous, "not monotonic at {c}");
+            previous = got;
+        }
+        // Only near the middle between two bytes.
+        assert!(off_by_one < 2_000, "{off_by_one}");
+        assert_eq!((encode(table, -1.0), encode(table, 0.0)), (0, 0));
+        assert_eq!((encode(table, 1.0), encode(table, 7.0)), (255, 255));
+        assert_eq!(encode(table, f32::NAN), 0);
+    }
 }

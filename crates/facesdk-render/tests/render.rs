@@ -295,3 +295,72 @@ fn bad_input_is_an_error() {
         Err(RenderError::BadSettings(_))
     ));
 }
+
+#[test]
+fn every_supersampling_sees_the_same_triangles_at_the_pixel_centres() {
+    // Rows not a multiple of any band, and a sphere crossing many bands: the
+    // visibility buffer does not depend on the supersampling factor (with an even one it
+    // is drawn on a lattice of its own, with an odd one it is the middle supersample).
+    let (p, n, _, t) = sphere(0.1, 48, 96);
+    let mut cam = front_camera(0.45, 150, 200.0);
+    cam.height = 131;
+    let mesh = RenderMesh {
+        positions: &p,
+        normals: Some(&n),
+        uvs: None,
+        triangles: &t,
+        material: plain(Vec3::ONE),
+    };
+    let at = |supersample| {
+        render(
+            &mesh,
+            &cam,
+            &RenderOptions {
+                supersample,
+                ..Default::default()
+            },
+        )
+        .unwrap()
+    };
+    let one = at(1);
+    let seen = one.triangle.iter().filter(|&&t| t >= 0).count();
+    assert!(seen > 5000, "{seen}");
+    for ss in [2, 4] {
+        let out = at(ss);
+        assert!(out.triangle == one.triangle, "supersample {ss}");
+        // The weights are stepped along rows that start elsewhere: equal to rounding.
+        let worst = |a: &[f32], b: &[f32]| {
+            a.iter()
+                .zip(b)
+                .filter(|(x, _)| x.is_finite())
+                .map(|(x, y)| (x - y).abs())
+                .fold(0.0f32, f32::max)
+        };
+        let bary = |r: &facesdk_render::Rendered| r.barycentric.concat();
+        let w = worst(&bary(&out), &bary(&one));
+        assert!(w < 1e-4, "supersample {ss}: {w}");
+        assert!(worst(&out.depth, &one.depth) < 1e-6, "supersample {ss}");
+    }
+    for ss in [3, 5] {
+        // Scaling by an odd factor rounds: a pixel centre on an edge between two
+        // triangles may change sides, to the other triangle of that edge.
+        let out = at(ss);
+        let mut differ = 0;
+        for (&a, &b) in out.triangle.iter().zip(&one.triangle) {
+            if a != b {
+                differ += 1;
+                assert!(a >= 0 && b >= 0, "supersample {ss}: coverage changed");
+                let (ta, tb) = (t[a as usize], t[b as usize]);
+                assert!(ta.iter().any(|v| tb.contains(v)), "supersample {ss}: {ta:?} {tb:?}");
+            }
+        }
+        assert!(differ < one.triangle.len() / 200, "supersample {ss}: {differ} differ");
+    }
+    // Antialiasing: pixels on the silhouette are partly covered (about one per pixel of
+    // its 286 px length), and pixels far inside are opaque.
+    let aa = at(2);
+    let partial = aa.rgba.chunks(4).filter(|px| px[3] > 0 && px[3] < 255).count();
+    assert!(partial > 120, "{partial}");
+    let centre = ((65 * 150 + 75) * 4 + 3) as usize;
+    assert_eq!(aa.rgba[centre], 255);
+}
