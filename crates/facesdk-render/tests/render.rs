@@ -351,15 +351,25 @@ fn every_supersampling_sees_the_same_triangles_at_the_pixel_centres() {
                 differ += 1;
                 assert!(a >= 0 && b >= 0, "supersample {ss}: coverage changed");
                 let (ta, tb) = (t[a as usize], t[b as usize]);
-                assert!(ta.iter().any(|v| tb.contains(v)), "supersample {ss}: {ta:?} {tb:?}");
+                assert!(
+                    ta.iter().any(|v| tb.contains(v)),
+                    "supersample {ss}: {ta:?} {tb:?}"
+                );
             }
         }
-        assert!(differ < one.triangle.len() / 200, "supersample {ss}: {differ} differ");
+        assert!(
+            differ < one.triangle.len() / 200,
+            "supersample {ss}: {differ} differ"
+        );
     }
     // Antialiasing: pixels on the silhouette are partly covered (about one per pixel of
     // its 286 px length), and pixels far inside are opaque.
     let aa = at(2);
-    let partial = aa.rgba.chunks(4).filter(|px| px[3] > 0 && px[3] < 255).count();
+    let partial = aa
+        .rgba
+        .chunks(4)
+        .filter(|px| px[3] > 0 && px[3] < 255)
+        .count();
     assert!(partial > 120, "{partial}");
     let centre = ((65 * 150 + 75) * 4 + 3) as usize;
     assert_eq!(aa.rgba[centre], 255);
