@@ -9,6 +9,7 @@ the texture step and other visibility queries.
 
 from __future__ import annotations
 
+import threading
 import weakref
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
@@ -246,6 +247,8 @@ class _Scene:
 #: their ids cannot be reused while it is here.
 _SCENES: list[_Scene] = []
 _SCENES_KEPT = 4
+#: Renders release the GIL while they draw: threads may look scenes up at once.
+_SCENES_LOCK = threading.Lock()
 
 
 def _scene(model: Any) -> _Scene:
@@ -260,10 +263,13 @@ def _scene(model: Any) -> _Scene:
     extras = {**(getattr(model, "eyes", None) or {}), **(getattr(model, "mouth", None) or {})}
     key = (len(g.vertices), tuple(extras))
     sources = (g.faces, g.uvs, texture, *extras.values())
-    for k, scene in enumerate(_SCENES):
-        if scene.key == key and all(a is b for a, b in zip(scene.sources, sources, strict=True)):
-            _SCENES.append(_SCENES.pop(k))
-            return scene
+    with _SCENES_LOCK:
+        for k, scene in enumerate(_SCENES):
+            if scene.key == key and all(
+                a is b for a, b in zip(scene.sources, sources, strict=True)
+            ):
+                _SCENES.append(_SCENES.pop(k))
+                return scene
     colours = {**EYE_COLOURS, **MOUTH_COLOURS}
     if texture is not None and texture.iris_colour is not None:
         colours["iris"] = (*texture.iris_colour, 1.0)
@@ -294,8 +300,9 @@ def _scene(model: Any) -> _Scene:
         atlas=atlas,
         skin_faces=len(g.faces),
     )
-    _SCENES.append(scene)
-    del _SCENES[:-_SCENES_KEPT]
+    with _SCENES_LOCK:
+        _SCENES.append(scene)
+        del _SCENES[:-_SCENES_KEPT]
     return scene
 
 

@@ -190,6 +190,12 @@ fn validate(mesh: &RenderMesh<'_>, cam: &Camera, o: &RenderOptions) -> Result<()
     if !(cam.focal_px.is_finite() && cam.focal_px > 0.0) {
         return Err(RenderError::BadSettings("focal_px must be positive".into()));
     }
+    let m = &mesh.material;
+    if !(m.shininess.is_finite() && m.shininess >= 0.0 && m.specular.is_finite()) {
+        return Err(RenderError::BadSettings(
+            "shininess must be finite and at least 0, specular finite".into(),
+        ));
+    }
     if !(1..=8).contains(&o.supersample) {
         return Err(RenderError::BadSettings(
             "supersample must be 1 to 8".into(),
@@ -314,24 +320,27 @@ impl Samples<'_> {
         let (p, q, r) = (s.xy[a], s.xy[b], s.xy[c]);
         let inv_area = 1.0 / edge(p, q, r);
         let (za, zb, zc) = (s.inv_z[a], s.inv_z[b], s.inv_z[c]);
-        // Along a row the weights change by a constant step: each row starts from its
-        // exact values, then adds.
-        let step = lat.step * inv_area;
-        let (da, db, dc) = ((q.y - r.y) * step, (r.y - p.y) * step, (p.y - q.y) * step);
         let x0 = xs.start as f32 * lat.step + lat.offset;
         for y in ys {
-            let start = Vec2::new(x0, y as f32 * lat.step + lat.offset);
-            // Barycentric weights of a, b, c (same sign as area inside).
-            let mut wa = edge(q, r, start) * inv_area;
-            let mut wb = edge(r, p, start) * inv_area;
-            let mut wc = edge(p, q, start) * inv_area;
+            let py = y as f32 * lat.step + lat.offset;
             let row = (y - self.first_row) * self.width;
             let span = row + xs.start..row + xs.end;
             let samples = self.depth[span.clone()]
                 .iter_mut()
                 .zip(&mut self.triangle[span.clone()])
                 .zip(&mut self.bary[span]);
+            // Sample positions are whole or half numbers, so stepping them is exact.
+            let mut px = x0;
             for ((depth, triangle), bary) in samples {
+                // Each sample's weights from its own position, not stepped from the
+                // row's start: steps add rounding along wide rows, and cracks open
+                // between neighbouring triangles.
+                let pt = Vec2::new(px, py);
+                px += lat.step;
+                // Barycentric weights of a, b, c (same sign as area inside).
+                let wa = edge(q, r, pt) * inv_area;
+                let wb = edge(r, p, pt) * inv_area;
+                let wc = edge(p, q, pt) * inv_area;
                 // Without branches: whether a sample is inside changes too often in
                 // small triangles for a branch to be predicted, so every sample is
                 // written back, with its old values where the triangle loses.
@@ -346,9 +355,6 @@ impl Samples<'_> {
                 } else {
                     *bary
                 };
-                wa += da;
-                wb += db;
-                wc += dc;
             }
         }
     }
@@ -379,6 +385,9 @@ impl Scratch {
         out
     }
 }
+
+/// Supersamples a worker's scratch keeps between renders (4 MB of buffers).
+const SCRATCH_KEPT: usize = 1 << 18;
 
 thread_local! {
     static SCRATCH: std::cell::RefCell<Scratch> = std::cell::RefCell::new(Scratch::default());
@@ -514,12 +523,14 @@ pub fn render(
     );
     let table = srgb_table();
     let encode_table = srgb_encode_table();
-    // Below this cosine the highlight is under 1e-5 of its peak: not worth a `powf`.
+    // Below this cosine the highlight is under 1e-5 of its peak: not worth the power.
     let shininess = mesh.material.shininess;
-    let highlight_from = if mesh.material.specular > 0.0 && shininess > 0.0 {
-        1e-5f32.powf(1.0 / shininess)
-    } else {
+    let highlight_from = if mesh.material.specular == 0.0 {
         f32::INFINITY
+    } else if shininess == 0.0 {
+        f32::NEG_INFINITY
+    } else {
+        1e-5f32.powf(1.0 / shininess)
     };
     // Whole exponents (the usual case) by repeated squaring, several times cheaper than
     // `powf`.
@@ -563,7 +574,7 @@ pub fn render(
             if d > 0.0 {
                 let cos = n.dot(unit(l + view));
                 if cos > highlight_from {
-                    highlight += intensity * power(cos);
+                    highlight += intensity * power(cos.max(0.0));
                 }
             }
         }
@@ -644,6 +655,17 @@ pub fn render(
                 resolve(&fine, rgba, ss, &shade, encode_table);
             });
         });
+    // A band of a very wide image needs a large scratch: give it back rather than keep
+    // it in every worker.
+    if band * ss * w * ss > SCRATCH_KEPT {
+        rayon::broadcast(|_| {
+            SCRATCH.with_borrow_mut(|scratch| {
+                if scratch.depth.capacity() > SCRATCH_KEPT {
+                    *scratch = Scratch::default();
+                }
+            });
+        });
+    }
     Ok(Rendered {
         rgba,
         triangle,

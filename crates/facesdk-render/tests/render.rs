@@ -1,6 +1,8 @@
 //! The rasterizer on shapes whose images are known.
 
-use facesdk_render::{render, Camera, Material, RenderError, RenderMesh, RenderOptions, Texture};
+use facesdk_render::{
+    render, Camera, Light, Material, RenderError, RenderMesh, RenderOptions, Texture,
+};
 use glam::{Mat3, Vec3};
 
 /// A UV sphere of radius `r` at the origin, outward-facing, with normals and UVs.
@@ -294,6 +296,100 @@ fn bad_input_is_an_error() {
         render(&mesh, &zero, &RenderOptions::default()),
         Err(RenderError::BadSettings(_))
     ));
+    for shininess in [-2.0, f32::NAN, f32::INFINITY] {
+        let mut m = mesh;
+        m.material.specular = 0.5;
+        m.material.shininess = shininess;
+        assert!(matches!(
+            render(&m, &cam, &RenderOptions::default()),
+            Err(RenderError::BadSettings(_))
+        ));
+    }
+}
+
+/// A square of two triangles, wider than the image, facing the camera at depth 1.
+fn screen_quad(cam: &Camera) -> (Vec<[f32; 3]>, Vec<[u32; 3]>) {
+    // Pixel coordinates of the corners, a little outside the image and off the
+    // sample lattice, taken back to the plane Z = 1, which the front camera at
+    // distance 2 sees at depth 1.
+    let (w, h, f) = (cam.width as f32, cam.height as f32, cam.focal_px);
+    let back = |u: f32, v: f32| [(u - w / 2.0) / f, -(v - h / 2.0) / f, 1.0];
+    let p = vec![
+        back(-3.3, -2.7),
+        back(w + 2.9, -3.1),
+        back(w + 3.7, h + 2.3),
+        back(-2.1, h + 3.9),
+    ];
+    (p, vec![[0, 3, 2], [0, 2, 1]])
+}
+
+#[test]
+fn neighbouring_triangles_leave_no_crack_on_long_rows() {
+    // The diagonal edge between the two triangles crosses every row; each sample is on
+    // one side or the other, however far along a row it lies.
+    for (width, height, supersample) in [(512, 512, 4), (512, 512, 8), (4096, 16, 8), (16384, 4, 4)]
+    {
+        let mut cam = front_camera(2.0, width, 700.0);
+        cam.height = height;
+        let (p, t) = screen_quad(&cam);
+        let mesh = RenderMesh {
+            positions: &p,
+            normals: None,
+            uvs: None,
+            triangles: &t,
+            material: plain(Vec3::ONE),
+        };
+        let options = RenderOptions {
+            supersample,
+            ..Default::default()
+        };
+        let out = render(&mesh, &cam, &options).unwrap();
+        let cracked = out.rgba.chunks(4).filter(|px| px[3] != 255).count();
+        assert_eq!(cracked, 0, "{width}x{height} at {supersample}x");
+        assert!(out.triangle.iter().all(|&t| t >= 0), "{width}x{height}");
+        // Both triangles are seen, about half the pixels each.
+        let first = out.triangle.iter().filter(|&&t| t == 0).count();
+        let share = first as f32 / out.triangle.len() as f32;
+        assert!((0.3..0.7).contains(&share), "{share}");
+    }
+}
+
+#[test]
+fn shininess_zero_lights_every_lit_point_fully() {
+    // Blinn-Phong with exponent 0: the highlight is the specular strength wherever the
+    // light reaches.
+    let cam = front_camera(2.0, 16, 20.0);
+    let (p, t) = screen_quad(&cam);
+    let n = vec![[0.0, 0.0, 1.0]; 4];
+    let at = |specular: f32| {
+        let mesh = RenderMesh {
+            positions: &p,
+            normals: Some(&n),
+            uvs: None,
+            triangles: &t,
+            material: Material {
+                color: Vec3::splat(0.2),
+                texture: None,
+                specular,
+                shininess: 0.0,
+            },
+        };
+        let options = RenderOptions {
+            lights: vec![Light {
+                direction: Vec3::new(0.0, 0.0, 1.0),
+                intensity: 0.5,
+            }],
+            ambient: 0.0,
+            ..Default::default()
+        };
+        render(&mesh, &cam, &options).unwrap().rgba[(8 * 16 + 8) * 4]
+    };
+    // Linear 0.033 * 0.5 without (sRGB 35), plus 0.5 * 0.4 with the highlight (128).
+    let (dull, shiny) = (at(0.0), at(0.4));
+    assert!(
+        (33..=37).contains(&dull) && (126..=131).contains(&shiny),
+        "{dull} {shiny}"
+    );
 }
 
 #[test]
