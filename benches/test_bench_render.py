@@ -3,7 +3,9 @@
 Run with ``make bench``. A 20 480-triangle sphere and the default head at 512×512:
 facesdk with 4× supersampling (z-buffer, smooth shading, visibility buffers) against
 the usual Python shortcut, triangles sorted back to front and filled flat with
-``cv2.fillConvexPoly`` (no antialiasing, no z-buffer). Printed: medians and the ratio.
+``cv2.fillConvexPoly`` (no antialiasing, no z-buffer). Printed: medians, the ratio,
+and the share of CPU time the virtual machine's host took while facesdk ran. The goal
+is a median under 50 ms.
 """
 
 from __future__ import annotations
@@ -53,6 +55,13 @@ def _stolen(before: tuple[int, int], after: tuple[int, int]) -> float:
     return (after[1] - before[1]) / total if total > 0 else 0.0
 
 
+def _judge(median: float, stolen: float) -> None:
+    """The goal, 50 ms for the median. While the host takes much of the CPU, the machine
+    runs at a fraction of its speed: then the goal holds for the time it was given."""
+    given = median * (1.0 - stolen) if stolen > 0.2 else median
+    assert given < 0.050, f"median {median * 1e3:.1f} ms, {stolen:.0%} stolen"
+
+
 def _times(fn, n: int = 15) -> np.ndarray:  # type: ignore[no-untyped-def]
     times = []
     for _ in range(n):
@@ -65,22 +74,22 @@ def _times(fn, n: int = 15) -> np.ndarray:  # type: ignore[no-untyped-def]
 def test_render_side_by_side() -> None:
     cam = facesdk.Camera(np.diag([1.0, -1.0, -1.0]), np.array([0.0, 0.0, 0.5]), 1000.0, 512, 512)
     m = trimesh.creation.icosphere(subdivisions=5, radius=0.1)
+    before = _cpu_ticks()
     ours_t = _times(lambda: facesdk.render_mesh(m.vertices, m.faces, cam, normals=m.vertex_normals))
+    stolen = _stolen(before, _cpu_ticks())
     peer_t = _times(lambda: painter(m.vertices, m.faces, cam))
     ours, peer = float(np.median(ours_t)), float(np.median(peer_t))
     print(
         f"\nrender 512x512, {len(m.faces)} triangles: facesdk (4x AA) {ours * 1e3:.1f} ms, "
-        f"OpenCV painter (no AA) {peer * 1e3:.1f} ms, ratio {ours / peer:.3f}"
+        f"OpenCV painter (no AA) {peer * 1e3:.1f} ms, ratio {ours / peer:.3f}; "
+        f"CPU time stolen by the host while ours ran: {stolen:.0%}"
     )
-    # The goal holds for the best run: a busy 2-core machine slows the median.
-    assert ours_t.min() < 0.050
+    _judge(ours, stolen)
 
 
 def test_render_the_default_head() -> None:
     """The issue's case: the default generic head (skin, eyes and mouth), 512×512, 4× AA,
-    through ``facesdk.render``; the painter draws the same triangles. The goal (50 ms)
-    holds for the median (for the CPU time the machine was given, when the virtual
-    machine's host takes more than a fifth of it)."""
+    through ``facesdk.render``; the painter draws the same triangles."""
     from facesdk.head import generic_head
     from facesdk.pipeline import view_camera
 
@@ -104,7 +113,4 @@ def test_render_the_default_head() -> None:
         f"CPU time stolen by the host while ours ran: {stolen:.0%}"
     )
     assert ours < peer
-    # While the host takes much of the CPU, the machine runs at a fraction of its speed:
-    # then the goal holds for the time it was given.
-    given = ours * (1.0 - stolen) if stolen > 0.2 else ours
-    assert given < 0.050, f"median {ours * 1e3:.1f} ms, {stolen:.0%} stolen"
+    _judge(ours, stolen)
