@@ -10,7 +10,6 @@ the texture step and other visibility queries.
 from __future__ import annotations
 
 import threading
-import weakref
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any, Protocol
@@ -184,13 +183,6 @@ def render_mesh(
     return Rendering(rgba, triangle, bary, depth)
 
 
-#: The atlas of each texture seen (see :func:`_atlas`), while the texture lives: frames
-#: of one face reuse it.
-_ATLASES: weakref.WeakKeyDictionary[Any, tuple[NDArray[np.uint8], NDArray[np.int64]]] = (
-    weakref.WeakKeyDictionary()
-)
-
-
 def _atlas(
     texture: Any, colours: Mapping[str, Sequence[float]], parts: Sequence[str]
 ) -> tuple[NDArray[np.uint8], NDArray[np.int64]]:
@@ -199,8 +191,6 @@ def _atlas(
     side between ``edges``."""
     from .head import SKIN  # noqa: PLC0415
 
-    if texture is not None and texture in _ATLASES:
-        return _ATLASES[texture]
     if texture is not None:
         skin_tex = np.asarray(texture.image, np.uint8)[..., :3]
     else:
@@ -212,10 +202,7 @@ def _atlas(
     part_row = np.zeros((1, width, 3), np.uint8)
     for k, part in enumerate(parts):
         part_row[0, edges[k] : edges[k + 1]] = srgb8(colours[part][:3])
-    out = (np.concatenate([skin_tex, part_row], axis=0), edges)
-    if texture is not None:
-        _ATLASES[texture] = out
-    return out
+    return np.concatenate([skin_tex, part_row], axis=0), edges
 
 
 @dataclass(frozen=True, eq=False)

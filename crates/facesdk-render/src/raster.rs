@@ -259,6 +259,8 @@ fn edge(a: Vec2, b: Vec2, p: Vec2) -> f32 {
 struct Prepared {
     index: u32,
     corners: [u32; 3],
+    /// 1 / the signed area of its edge function, shared by every band and lattice.
+    inv_area: f32,
     lo: Vec2,
     hi: Vec2,
 }
@@ -307,6 +309,21 @@ impl Samples<'_> {
         self.triangle.fill(-1);
     }
 
+    /// The middle supersample of each pixel of `fine` (its centre, `ss` being odd).
+    fn take_middles(&mut self, fine: &Samples<'_>, ss: usize) {
+        let c = ss / 2;
+        for (o, t) in self.triangle.iter_mut().enumerate() {
+            let (y, x) = (o / self.width, o % self.width);
+            let i = (y * ss + c) * fine.width + x * ss + c;
+            *t = fine.triangle[i];
+            self.depth[o] = fine.depth[i];
+            // The scratch keeps old weights where nothing was drawn.
+            if fine.triangle[i] >= 0 {
+                self.bary[o] = fine.bary[i];
+            }
+        }
+    }
+
     /// Draws one triangle into the band (depth test, nearest wins).
     fn draw(&mut self, t: &Prepared, s: &Screen, lat: Lattice) {
         let rows = self.depth.len() / self.width;
@@ -318,7 +335,7 @@ impl Samples<'_> {
         }
         let [a, b, c] = t.corners.map(|k| k as usize);
         let (p, q, r) = (s.xy[a], s.xy[b], s.xy[c]);
-        let inv_area = 1.0 / edge(p, q, r);
+        let inv_area = t.inv_area;
         let (za, zb, zc) = (s.inv_z[a], s.inv_z[b], s.inv_z[c]);
         let x0 = xs.start as f32 * lat.step + lat.offset;
         for y in ys {
@@ -416,6 +433,7 @@ fn prepare(mesh: &RenderMesh<'_>, s: &Screen, o: &RenderOptions, size: Vec2) -> 
             (lo.x < hi.x && lo.y < hi.y).then_some(Prepared {
                 index: i as u32,
                 corners: *t,
+                inv_area: 1.0 / area,
                 lo,
                 hi,
             })
@@ -638,19 +656,7 @@ pub fn render(
                     }
                 }
                 if centres.is_none() {
-                    let c = ss / 2;
-                    for y in 0..rows {
-                        for x in 0..w {
-                            let i = (y * ss + c) * fine.width + x * ss + c;
-                            let o = y * w + x;
-                            out.depth[o] = fine.depth[i];
-                            out.triangle[o] = fine.triangle[i];
-                            // The scratch keeps old weights where nothing was drawn.
-                            if fine.triangle[i] >= 0 {
-                                out.bary[o] = fine.bary[i];
-                            }
-                        }
-                    }
+                    out.take_middles(&fine, ss);
                 }
                 resolve(&fine, rgba, ss, &shade, encode_table);
             });
