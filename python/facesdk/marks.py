@@ -50,7 +50,7 @@ IPD_RANGE_MM = (30.0, 100.0)
 _log = logging.getLogger(__name__)
 
 _TOP_KEYS = ("version", "subject", "ipd_mm", "images")
-_IMAGE_KEYS = ("view", "file", "width", "height", "focal_px", "marks")
+_IMAGE_KEYS = ("view", "file", "width", "height", "focal_px", "marks", "hidden")
 _PHOTO_SUFFIXES = (".jpg", ".jpeg", ".png", ".webp")
 
 
@@ -74,6 +74,10 @@ class View:
         unknown (the reconstruction then estimates it).
     focal_source : str
         ``"marks"``, ``"exif"`` or ``"unknown"``.
+    hidden : tuple[str, ...]
+        Landmarks the user said are not visible in this photo (the marking tool's
+        "not visible"), in landmark order. Informative only: an unmarked landmark is
+        not visible either way.
     """
 
     view: str
@@ -83,6 +87,7 @@ class View:
     file: Path | None = None
     focal_px: float | None = None
     focal_source: str = "unknown"
+    hidden: tuple[str, ...] = ()
 
     def points(self) -> NDArray[np.float64]:
         """(14, 2) float64 pixel coordinates in landmark order, NaN where not marked."""
@@ -132,6 +137,8 @@ class Subject:
             if v.focal_source == "marks" and v.focal_px is not None:
                 entry["focal_px"] = v.focal_px
             entry["marks"] = {n: list(v.marks[n]) for n in LANDMARKS if n in v.marks}
+            if v.hidden:
+                entry["hidden"] = list(v.hidden)
             images.append(entry)
         doc: dict[str, Any] = {"version": 1}
         if self.name is not None:
@@ -214,7 +221,25 @@ def _positive_number(value: object, where: str, what: str, w: _Where) -> float:
     return x
 
 
-def _parse_image(index: int, raw: object, base_dir: Path, w: _Where, *, check_photos: bool) -> View:
+def _parse_hidden(raw: object, label: str, marks: Mapping[str, object], w: _Where) -> tuple[str, ...]:
+    if raw is None:
+        return ()
+    if not isinstance(raw, list):
+        raise w.error(f"{label}: hidden", f"must be a list of landmark names, got {_shown(raw)}")
+    for i, name in enumerate(raw):
+        where = f"{label}: hidden[{i}]"
+        if not isinstance(name, str) or name not in LANDMARK_INDEX:
+            raise w.error(
+                where, f"unknown landmark {_shown(name)}" + _suggest(str(name), LANDMARKS)
+            )
+        if name in marks:
+            raise w.error(where, f"{name} is marked in this photo, so it cannot be hidden")
+    return tuple(n for n in LANDMARKS if n in raw)
+
+
+def _parse_image(
+    index: int, raw: object, base_dir: Path, w: _Where, *, check_photos: bool, complete: bool
+) -> View:
     if not isinstance(raw, dict):
         raise w.error(f"images[{index}]", "must be an object")
     label = _image_label(index, raw.get("view"))
@@ -285,15 +310,18 @@ def _parse_image(index: int, raw: object, base_dir: Path, w: _Where, *, check_ph
         if not (0.0 <= x <= width and 0.0 <= y <= height):
             raise w.error(where, f"[{x:g}, {y:g}] is outside the {width}x{height} image")
         marks[name] = (x, y)
-    if len(marks) < MIN_MARKS_PER_VIEW:
+    hidden = _parse_hidden(raw.get("hidden"), label, marks, w)
+    if complete and len(marks) < MIN_MARKS_PER_VIEW:
         raise w.error(
             f"{label}: marks",
             f"only {len(marks)} landmark(s) marked; a photo needs at least {MIN_MARKS_PER_VIEW}",
         )
-    return View(view, width, height, marks, file, focal, focal_source)
+    return View(view, width, height, marks, file, focal, focal_source, hidden)
 
 
-def _parse(doc: object, source: str, base_dir: Path, *, check_photos: bool) -> Subject:
+def _parse(
+    doc: object, source: str, base_dir: Path, *, check_photos: bool, complete: bool = True
+) -> Subject:
     w = _Where(source)
     if not isinstance(doc, dict):
         raise w.error("", "the document must be a JSON object")
@@ -317,12 +345,13 @@ def _parse(doc: object, source: str, base_dir: Path, *, check_photos: bool) -> S
         raise w.error("images", "missing")
     if not isinstance(images, list):
         raise w.error("images", "must be a list")
-    if len(images) < 2:
+    if complete and len(images) < 2:
         raise w.error(
             "images", f"{len(images)} image(s); at least 2 are needed (the method uses 5)"
         )
     views = [
-        _parse_image(i, raw, base_dir, w, check_photos=check_photos) for i, raw in enumerate(images)
+        _parse_image(i, raw, base_dir, w, check_photos=check_photos, complete=complete)
+        for i, raw in enumerate(images)
     ]
     seen: dict[str, int] = {}
     for i, v in enumerate(views):
@@ -332,7 +361,7 @@ def _parse(doc: object, source: str, base_dir: Path, *, check_photos: bool) -> S
                 f'duplicated view "{v.view}" (also images[{seen[v.view]}])',
             )
         seen[v.view] = i
-    for name_ in LANDMARKS:
+    for name_ in LANDMARKS if complete else ():
         where_seen = [v.view for v in views if name_ in v.marks]
         if len(where_seen) < MIN_VIEWS_PER_LANDMARK:
             seen_text = f"only in {where_seen[0]}" if where_seen else "in no photo"
@@ -349,6 +378,7 @@ def load_marks(
     *,
     base_dir: str | os.PathLike[str] | None = None,
     check_photos: bool = True,
+    complete: bool = True,
 ) -> Subject:
     """Read and validate a ``marks.json`` (a path) or a dict in the same format.
 
@@ -363,6 +393,10 @@ def load_marks(
         Read the header of every listed photo (existence, size, EXIF focal). Turn off to
         reconstruct from marks whose photos are elsewhere; then ``width`` and
         ``height`` are required.
+    complete
+        Require what a reconstruction needs: at least 2 photos, 4 marks on each and
+        every landmark in at least 2 photos. Turn off to read work in progress (the
+        marking tool's ``marks.draft.json``); every field is still checked.
 
     Raises
     ------
@@ -371,7 +405,13 @@ def load_marks(
     """
     base = None if base_dir is None else as_path(base_dir, "base_dir", MarksError)
     if isinstance(source, Mapping):
-        return _parse(dict(source), "<dict>", base or Path.cwd(), check_photos=check_photos)
+        return _parse(
+            dict(source),
+            "<dict>",
+            base or Path.cwd(),
+            check_photos=check_photos,
+            complete=complete,
+        )
     path = as_path(source, "marks", MarksError)
     try:
         text = path.read_text(encoding="utf-8")
@@ -389,7 +429,9 @@ def load_marks(
         ) from None
     except (ValueError, RecursionError) as exc:
         raise MarksError(f"{path}: not a marks document ({exc})") from None
-    return _parse(doc, str(path), base or path.parent, check_photos=check_photos)
+    return _parse(
+        doc, str(path), base or path.parent, check_photos=check_photos, complete=complete
+    )
 
 
 def save_marks(subject: Subject, path: str | os.PathLike[str]) -> Path:
