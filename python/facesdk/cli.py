@@ -485,6 +485,37 @@ def _cmd_expressions(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def _serve(server: Any, args: argparse.Namespace, what: str) -> int:
+    print(f"facesdk {what}: {server.url}")
+    print("  (only this machine can open it; Ctrl+C stops the server)", flush=True)
+    if not args.no_browser:
+        import threading
+        import webbrowser
+
+        threading.Timer(0.3, webbrowser.open, args=(server.url,)).start()
+    server.serve_forever()
+    return EXIT_OK
+
+
+def _cmd_mark(args: argparse.Namespace) -> int:
+    from .web import Server
+
+    if not args.photos.is_dir():
+        raise FaceSdkError(f"{args.photos}: not a folder of photos")
+    if args.output is not None:
+        _writable(args.output, folder=True)
+    server = Server(photos=args.photos, out_dir=args.output, port=args.port)
+    return _serve(server, args, "mark")
+
+
+def _cmd_view(args: argparse.Namespace) -> int:
+    from .animated import load_model
+    from .web import Server
+
+    load_model(args.face)  # a file that is not a facesdk face.glb: one line, exit 2
+    return _serve(Server(model=args.face, port=args.port), args, "view")
+
+
 def _cmd_render(args: argparse.Namespace) -> int:
     from .pipeline import picture_kind, view_camera, write_picture
 
@@ -809,7 +840,56 @@ def build_parser() -> argparse.ArgumentParser:
         help="side of the texture (a power of two, 64-8192)",
     )
     d.set_defaults(run=_cmd_demo)
+
+    m = _sub(
+        sub,
+        "mark",
+        help="mark the 14 landmarks on a folder of photos, in the browser",
+        description="Serve the marking tool for the photos of a folder on 127.0.0.1 (behind a "
+        "random token in its address) and open it in the browser. Every change is saved "
+        "next to the photos: marks.draft.json always, marks.json whenever the marks pass "
+        "`facesdk marks check`. Its Build button writes the model into --output.",
+    )
+    m.add_argument("photos", type=Path, help="folder of the photos (JPEG, PNG or WebP)")
+    m.add_argument(
+        "-o", "--output", type=Path, metavar="DIR", help="the build's folder (default PHOTOS/model)"
+    )
+    _serve_options(m)
+    m.set_defaults(run=_cmd_mark)
+
+    v = _sub(
+        sub,
+        "view",
+        help="look at a face.glb in the browser: expressions, clips, stickers",
+        description="Serve the viewer of a face.glb on 127.0.0.1 (behind a random token in its "
+        "address) and open it in the browser: orbit and zoom, a slider per expression and "
+        "per ARKit shape, the clips, and the messaging stickers of a clip.",
+    )
+    v.add_argument("face", type=Path, help="face.glb (from facesdk build)")
+    _serve_options(v)
+    v.set_defaults(run=_cmd_view)
     return parser
+
+
+def _check_port(value: int) -> int:
+    if not 0 <= value <= 65535:
+        raise FaceSdkError(f"expected 0-65535 (0: a free port), got {value}")
+    return value
+
+
+_port = _number_type("a port number", int, _check_port)
+
+
+def _serve_options(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "--port",
+        type=_port,
+        default=0,
+        help="port on 127.0.0.1 (0: a free one)",
+    )
+    parser.add_argument(
+        "--no-browser", action="store_true", help="print the address only; open no browser"
+    )
 
 
 # --------------------------------------------------------------------- entry point

@@ -221,7 +221,9 @@ def _positive_number(value: object, where: str, what: str, w: _Where) -> float:
     return x
 
 
-def _parse_hidden(raw: object, label: str, marks: Mapping[str, object], w: _Where) -> tuple[str, ...]:
+def _parse_hidden(
+    raw: object, label: str, marks: Mapping[str, object], w: _Where
+) -> tuple[str, ...]:
     if raw is None:
         return ()
     if not isinstance(raw, list):
@@ -429,9 +431,7 @@ def load_marks(
         ) from None
     except (ValueError, RecursionError) as exc:
         raise MarksError(f"{path}: not a marks document ({exc})") from None
-    return _parse(
-        doc, str(path), base or path.parent, check_photos=check_photos, complete=complete
-    )
+    return _parse(doc, str(path), base or path.parent, check_photos=check_photos, complete=complete)
 
 
 def save_marks(subject: Subject, path: str | os.PathLike[str]) -> Path:

@@ -246,8 +246,8 @@ def _still_frame(frames: Frames, index: int, width: int, height: int) -> Stack:
         out: Stack = frames.rgba[index]
         return out
     one = Frames(frames.rgba[index : index + 1], (0,), 1, False)
-    out = one.at(width, height)[0]
-    return out
+    resized: Stack = np.asarray(one.at(width, height)[0], np.uint8)
+    return resized
 
 
 def _encode_still(rule: Rule, frames: Frames, index: int) -> Encoded:
@@ -521,7 +521,8 @@ def _blended(px: Stack) -> Stack:
     wide = px.astype(np.uint16)
     a = wide[:, 3:4]
     rgb = (wide[:, :3] * a + np.asarray(_MATTE, np.uint16) * (255 - a) + 127) // 255
-    return rgb.astype(np.uint8)
+    out: Stack = np.asarray(rgb, np.uint8)
+    return out
 
 
 # --- palettes ------------------------------------------------------------------------

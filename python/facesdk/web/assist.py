@@ -53,7 +53,9 @@ def _outward(points: Array) -> Array:
     h = head_frame(points)
     out = np.empty((len(LANDMARKS), 3))
     for i, name in enumerate(LANDMARKS):
-        side = -h[0] if name.startswith("right_") else h[0] if name.startswith("left_") else 0 * h[0]
+        side = (
+            -h[0] if name.startswith("right_") else h[0] if name.startswith("left_") else 0 * h[0]
+        )
         d = side if "_ear_" in name else h[2] + 0.6 * side
         out[i] = d / np.linalg.norm(d)
     return out
@@ -134,8 +136,8 @@ def _pnp(model: Array, obs: Array, focal: float, size: tuple[int, int]) -> tuple
     )
     if not ok:
         raise FaceSdkError("no pose")
-    R = cv2.Rodrigues(rvec)[0]
-    return R, tvec.reshape(3)
+    R: Array = np.asarray(cv2.Rodrigues(rvec)[0], np.float64)
+    return R, np.asarray(tvec, np.float64).reshape(3)
 
 
 def _triangulate(rays: list[tuple[Array, Array]]) -> Array:
@@ -146,7 +148,7 @@ def _triangulate(rays: list[tuple[Array, Array]]) -> Array:
         P = np.eye(3) - np.outer(d, d)
         A += P
         b += P @ c
-    out: Array = np.linalg.solve(A, b)
+    out: Array = np.asarray(np.linalg.solve(A, b), np.float64)
     return out
 
 
@@ -182,7 +184,7 @@ def _rough(subject: Subject) -> dict[str, Any]:
             focal = _focal(view)
             try:
                 R, t = _pnp(points[marked[f]], obs[f][marked[f]], focal, (view.width, view.height))
-            except Exception:  # noqa: BLE001 - degenerate marks (OpenCV's errors): no pose
+            except Exception:
                 continue
             poses[f] = (R, t, focal)
         tri = np.full((len(LANDMARKS), 3), np.nan)
@@ -192,7 +194,11 @@ def _rough(subject: Subject) -> dict[str, Any]:
                 if marked[f, n]:
                     v = subject.views[f]
                     x = np.array(
-                        [(obs[f, n, 0] - v.width / 2) / focal, (obs[f, n, 1] - v.height / 2) / focal, 1.0]
+                        [
+                            (obs[f, n, 0] - v.width / 2) / focal,
+                            (obs[f, n, 1] - v.height / 2) / focal,
+                            1.0,
+                        ]
                     )
                     d = R.T @ x
                     rays.append((-R.T @ t, d / np.linalg.norm(d)))
@@ -202,7 +208,7 @@ def _rough(subject: Subject) -> dict[str, Any]:
         if known.sum() < 4:
             break
         s, R_, t_ = _similarity(points[known], tri[known])
-        points = np.where(known[:, None], tri, s * points @ R_.T + t_)
+        points = np.asarray(np.where(known[:, None], tri, s * points @ R_.T + t_), np.float64)
     residuals: dict[str, dict[str, float]] = {}
     for f, (R, t, focal) in poses.items():
         v = subject.views[f]

@@ -85,25 +85,25 @@ class _Guard:
         await self.app(scope, receive, send)
 
 
-class _BadRequest(Exception):
+class _BadRequestError(Exception):
     pass
 
 
 async def _json_body(request: Request) -> Any:
     if request.headers.get("content-type", "").split(";")[0].strip() != "application/json":
-        raise _BadRequest("expected a JSON body (Content-Type: application/json)")
+        raise _BadRequestError("expected a JSON body (Content-Type: application/json)")
     size = request.headers.get("content-length")
     if size is not None and (not size.isdigit() or int(size) > MAX_BODY):
-        raise _BadRequest(f"the body is over {MAX_BODY} bytes")
+        raise _BadRequestError(f"the body is over {MAX_BODY} bytes")
     body = b""
     async for chunk in request.stream():
         body += chunk
         if len(body) > MAX_BODY:
-            raise _BadRequest(f"the body is over {MAX_BODY} bytes")
+            raise _BadRequestError(f"the body is over {MAX_BODY} bytes")
     try:
         return json.loads(body, parse_constant=float)
     except (ValueError, RecursionError) as exc:
-        raise _BadRequest(f"the body is not JSON ({exc})") from None
+        raise _BadRequestError(f"the body is not JSON ({exc})") from None
 
 
 def _handled(
@@ -114,7 +114,7 @@ def _handled(
     async def route(request: Request) -> Response:
         try:
             return await fn(request)
-        except (_BadRequest, FaceSdkError) as exc:
+        except (_BadRequestError, FaceSdkError) as exc:
             return JSONResponse({"error": str(exc)}, status_code=400)
 
     return route
@@ -154,23 +154,26 @@ class _Session:
         self.out_dir = out_dir
         self.build = _Build()
         self.assist_lock = threading.Lock()
-        self.latest_revision = -1
+        self.tickets = 0
+        self.ticket_lock = threading.Lock()
         self.previews: dict[str, list[Any]] = {}
         self.preview_lock = threading.Lock()
 
     # ------------------------------------------------------------------ marking
     def need_workspace(self) -> Workspace:
         if self.workspace is None:
-            raise _BadRequest("this server shows a model only (facesdk view): nothing to mark")
+            raise _BadRequestError("this server shows a model only (facesdk view): nothing to mark")
         return self.workspace
 
     def assist(self, doc: Any, revision: int) -> dict[str, Any]:
         from .assist import advise  # noqa: PLC0415
 
         ws = self.need_workspace()
-        self.latest_revision = max(self.latest_revision, revision)
+        with self.ticket_lock:
+            self.tickets += 1
+            ticket = self.tickets
         with self.assist_lock:
-            if revision < self.latest_revision:  # a newer change is waiting: skip this one
+            if ticket != self.tickets:  # a newer change is waiting: skip this one
                 return {"revision": revision, "stale": True}
             out = advise(ws.document(doc), ws.folder)
         out["revision"] = revision
@@ -184,7 +187,7 @@ class _Session:
         subject = load_marks(ws.document(doc), base_dir=ws.folder)
         with self.build.lock:
             if self.build.state == "running":
-                raise _BadRequest("a build is running already")
+                raise _BadRequestError("a build is running already")
             self.build = _Build(state="running", started=time.monotonic())
         threading.Thread(target=self._run_build, args=(subject,), daemon=True).start()
 
@@ -203,7 +206,7 @@ class _Session:
         except FaceSdkError as exc:
             job.error, job.state = str(exc), "failed"
             return
-        except Exception as exc:  # noqa: BLE001 - shown on the page; the server goes on
+        except Exception as exc:
             job.error, job.state = f"internal error (a bug): {exc!r}", "failed"
             return
         job.glb = self.out_dir / "face.glb"
@@ -216,7 +219,7 @@ class _Session:
         from ..messaging import package  # noqa: PLC0415
 
         if self.model is None:
-            raise _BadRequest("no model yet: build one first")
+            raise _BadRequestError("no model yet: build one first")
         with self.preview_lock:
             if clip not in self.previews:
                 pkg = package(self.model, clip, ("telegram", "whatsapp", "imessage", "gif"))
@@ -310,7 +313,7 @@ def create_app(
     async def assist(request: Request) -> Response:
         body = await _json_body(request)
         if not isinstance(body, dict) or not isinstance(body.get("revision"), int):
-            raise _BadRequest("expected {doc, revision}")
+            raise _BadRequestError("expected {doc, revision}")
         out = await run_in_threadpool(session.assist, body.get("doc"), body["revision"])
         return JSONResponse(out)
 
@@ -338,7 +341,8 @@ def create_app(
             {
                 "shapes": list(lib.shapes),
                 "recipes": {
-                    name: {k: v for k, v in r.weights.items() if v} for name, r in lib.recipes.items()
+                    name: {k: v for k, v in r.weights.items() if v}
+                    for name, r in lib.recipes.items()
                 },
                 "clips": {name: {"duration": c.duration} for name, c in lib.clips.items()},
             }
@@ -403,9 +407,13 @@ class Server:
         self.socket.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
         try:
             self.socket.bind(("127.0.0.1", port))
+            # Listening from here: a browser opened before the server runs is queued.
+            self.socket.listen(64)
         except OSError as exc:
             self.socket.close()
-            raise FaceSdkError(f"--port {port}: cannot listen on 127.0.0.1 ({exc.strerror})") from None
+            raise FaceSdkError(
+                f"--port {port}: cannot listen on 127.0.0.1 ({exc.strerror})"
+            ) from None
         self.port = int(self.socket.getsockname()[1])
         app = create_app(
             token=self.token, port=self.port, photos=photos, model=model, out_dir=out_dir

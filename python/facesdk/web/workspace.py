@@ -233,9 +233,7 @@ class Workspace:
                 source = f"{path.name} could not be read ({exc}); starting from the photos"
                 continue
             doc = subject.to_dict()
-            doc["images"] = [
-                img for img in doc["images"] if img.get("file") in self.by_name
-            ]
+            doc["images"] = [img for img in doc["images"] if img.get("file") in self.by_name]
             source = path.name
             break
         taken = {img.get("file") for img in doc["images"]}
@@ -254,7 +252,6 @@ class Workspace:
         """Write the draft, and ``marks.json`` when the marked photos pass the check."""
         full = self.document(doc)
         draft = load_marks(full, base_dir=self.folder, complete=False)
-        write_json_atomic(self.draft_path, draft.to_dict())
         used = [img for img in full["images"] if len(img.get("marks") or {}) >= MIN_MARKS_PER_VIEW]
         left_out = [
             f"{img['view']} ({img['file']}: {len(img.get('marks') or {})} marks)"
@@ -264,9 +261,13 @@ class Workspace:
         try:
             subject = load_marks({**full, "images": used}, base_dir=self.folder)
         except FaceSdkError as exc:
+            write_json_atomic(self.draft_path, draft.to_dict())
             reason = str(exc).removeprefix("<dict>: ")
             return {"draft": True, "marks": False, "message": reason, "left_out": left_out}
+        # marks.json first, then the draft: the draft stays the newer of the two, so the
+        # next session continues from it (a marks.json edited by hand later is newer).
         write_json_atomic(self.marks_path, subject.to_dict())
+        write_json_atomic(self.draft_path, draft.to_dict())
         note = f"{MARKS_NAME} saved: {len(used)} photos"
         if left_out:
             note += f" (not yet: {', '.join(left_out)}, fewer than {MIN_MARKS_PER_VIEW} marks)"
