@@ -212,11 +212,27 @@ def test_head_and_demo(files: dict[str, str], data: Any) -> None:
 
 
 @EXAMPLES
+@given(data=st.data())
+def test_mark_and_view(files: dict[str, str], data: Any) -> None:
+    # Only refusals: a server that started would serve until interrupted.
+    if data.draw(st.booleans()):
+        argv = ["mark", data.draw(_path(files, "missing", "folder", "garbage", "cut_jpeg"))]
+        if data.draw(st.booleans()):
+            argv += ["-o", data.draw(_path(files, "garbage", "out_under_file"))]
+    else:
+        argv = ["view", data.draw(_path(files, "missing", "folder", "garbage", "fake_glb"))]
+    if data.draw(st.booleans()):
+        argv += ["--port", data.draw(NUMBERS)]
+    _check(argv)
+
+
+@EXAMPLES
 @given(argv=st.lists(WORDS, max_size=4))
 def test_any_words(argv: list[str]) -> None:
     # Commands that would run a job on their own (demo; head export writing a file
-    # named by a word) are given an option they refuse first.
-    if argv[:1] in (["demo"], ["head"]):
+    # named by a word; mark and view serving a folder or file a word names) are given
+    # an option they refuse first.
+    if argv[:1] in (["demo"], ["head"], ["mark"], ["view"]):
         argv = [*argv, "--no-such-option"]
     _check(argv)
 

@@ -10,9 +10,12 @@ empty arrays, out-of-range indices, huge and negative numbers.
 
 from __future__ import annotations
 
+import atexit
 import dataclasses
 import functools
 import math
+import shutil
+import tempfile
 from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any
@@ -430,6 +433,47 @@ def test_a_morph_animation_with_malformed_keys(data: st.DataObject) -> None:
         target_names=["t"],
     )
     _outcome(lambda: facesdk.glb_bytes([mesh], animations=[facesdk.GltfAnimation(**anim)]))
+
+
+@functools.cache
+def _photo_folder() -> str:
+    """A folder holding one small photo (removed when the tests end)."""
+    from facesdk._io import encode_image
+
+    folder = tempfile.mkdtemp(prefix="facesdk-contract-")
+    atexit.register(shutil.rmtree, folder, True)
+    Path(folder, "front.jpg").write_bytes(encode_image(np.full((32, 24, 3), 128, np.uint8), "jpeg"))
+    return folder
+
+
+@FAST
+@given(st.data())
+def test_the_marking_tools_help_with_malformed_marks(data: st.DataObject) -> None:
+    from facesdk.web.assist import advise
+
+    doc = _subject().marks
+    images = [dict(im) for im in doc["images"]]
+    image = data.draw(st.integers(0, len(images) - 1))
+    key = data.draw(st.sampled_from(["view", "width", "height", "marks", "hidden", "file"]))
+    images[image][key] = data.draw(MALFORMED)
+    if data.draw(st.booleans()):  # work in progress: some photos without marks
+        for im in images[: data.draw(st.integers(0, len(images)))]:
+            im["marks"] = {}
+    _outcome(lambda: advise({**doc, "images": images}, "."))
+
+
+@FAST
+@given(st.data())
+def test_the_web_server(data: st.DataObject) -> None:
+    from facesdk.web import Server
+
+    key = data.draw(st.sampled_from(["photos", "model", "out_dir", "port"]))
+    args: dict[str, Any] = {"photos": _photo_folder(), key: data.draw(MALFORMED)}
+
+    def start() -> None:
+        Server(**args).stop()
+
+    _outcome(start)
 
 
 @FAST

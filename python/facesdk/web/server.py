@@ -42,6 +42,7 @@ from starlette.responses import (
 from starlette.routing import Mount, Route
 from starlette.staticfiles import StaticFiles
 
+from .._io import as_path
 from ..errors import FaceSdkError
 from ..landmarks import LANDMARKS, VIEWS
 from .workspace import Workspace
@@ -402,6 +403,17 @@ class Server:
 
         if photos is None and model is None:
             raise FaceSdkError("give a photo folder to mark or a model to view")
+        if photos is not None:
+            photos = as_path(photos, "photos", FaceSdkError)
+        if out_dir is not None:
+            out_dir = as_path(out_dir, "out_dir", FaceSdkError)
+        if model is not None:
+            from ..animated import load_model  # noqa: PLC0415
+
+            model = as_path(model, "model", FaceSdkError)
+            load_model(model)  # not a facesdk face.glb: refused here, not in the browser
+        if isinstance(port, bool) or not isinstance(port, int) or not 0 <= port <= 65535:
+            raise FaceSdkError(f"port: expected a whole number 0-65535 (0: any), got {port!r}")
         self.token = secrets.token_urlsafe(18)
         self.socket = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
         self.socket.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
@@ -415,9 +427,13 @@ class Server:
                 f"--port {port}: cannot listen on 127.0.0.1 ({exc.strerror})"
             ) from None
         self.port = int(self.socket.getsockname()[1])
-        app = create_app(
-            token=self.token, port=self.port, photos=photos, model=model, out_dir=out_dir
-        )
+        try:
+            app = create_app(
+                token=self.token, port=self.port, photos=photos, model=model, out_dir=out_dir
+            )
+        except BaseException:
+            self.socket.close()
+            raise
         config = uvicorn.Config(
             app, log_level="warning", access_log=False, lifespan="off", timeout_graceful_shutdown=1
         )
