@@ -458,6 +458,19 @@ def test_marking_the_sample_in_the_browser(
             ui.page.keyboard.press("1")
             ui.page.keyboard.press("0")
             ui.page.screenshot(path=str(SCREENSHOTS / "mark.png"))
+
+        # Build: a progress bar, then the viewer opens on the model.
+        with ui.page.context.expect_page(timeout=180_000) as opened:
+            ui.page.locator("#build").click()
+            ui.page.wait_for_selector("#build-progress:not([hidden])", timeout=10_000)
+        viewer = opened.value
+        viewer.wait_for_load_state()
+        assert viewer.url == f"{s.base}view"
+        viewer.evaluate("window.facesdkView.ready")
+        assert "built in" in ui.page.locator("#status").inner_text()
+        assert (folder / "model" / "face.glb").is_file()
+        assert (folder / "model" / "reconstruction.json").is_file()
+        viewer.close()
         assert ui.problems == []
         assert all(
             u.startswith(f"http://127.0.0.1:{s.port}/") or u.startswith("data:")

@@ -183,9 +183,9 @@ class _Session:
     def start_build(self, doc: Any) -> None:
         ws = self.need_workspace()
         assert self.out_dir is not None
-        from ..marks import load_marks  # noqa: PLC0415
-
-        subject = load_marks(ws.document(doc), base_dir=ws.folder)
+        _draft, subject, _left_out = ws.usable(doc)
+        if isinstance(subject, str):
+            raise _BadRequestError(f"the marks are not complete yet: {subject}")
         with self.build.lock:
             if self.build.state == "running":
                 raise _BadRequestError("a build is running already")

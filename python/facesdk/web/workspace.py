@@ -248,8 +248,10 @@ class Workspace:
             img.pop("height", None)
         return doc, source
 
-    def save(self, doc: Any) -> dict[str, Any]:
-        """Write the draft, and ``marks.json`` when the marked photos pass the check."""
+    def usable(self, doc: Any) -> tuple[Any, Any, list[str]]:
+        """The document as a work-in-progress subject, and as the complete subject of
+        its photos with at least four marks (None with the reason when those do not
+        pass the check), with the photos that have marks but too few."""
         full = self.document(doc)
         draft = load_marks(full, base_dir=self.folder, complete=False)
         used = [img for img in full["images"] if len(img.get("marks") or {}) >= MIN_MARKS_PER_VIEW]
@@ -259,16 +261,22 @@ class Workspace:
             if 0 < len(img.get("marks") or {}) < MIN_MARKS_PER_VIEW
         ]
         try:
-            subject = load_marks({**full, "images": used}, base_dir=self.folder)
+            subject: Any = load_marks({**full, "images": used}, base_dir=self.folder)
         except FaceSdkError as exc:
+            subject = str(exc).removeprefix("<dict>: ")
+        return draft, subject, left_out
+
+    def save(self, doc: Any) -> dict[str, Any]:
+        """Write the draft, and ``marks.json`` when the marked photos pass the check."""
+        draft, subject, left_out = self.usable(doc)
+        if isinstance(subject, str):
             write_json_atomic(self.draft_path, draft.to_dict())
-            reason = str(exc).removeprefix("<dict>: ")
-            return {"draft": True, "marks": False, "message": reason, "left_out": left_out}
+            return {"draft": True, "marks": False, "message": subject, "left_out": left_out}
         # marks.json first, then the draft: the draft stays the newer of the two, so the
         # next session continues from it (a marks.json edited by hand later is newer).
         write_json_atomic(self.marks_path, subject.to_dict())
         write_json_atomic(self.draft_path, draft.to_dict())
-        note = f"{MARKS_NAME} saved: {len(used)} photos"
+        note = f"{MARKS_NAME} saved: {len(subject.views)} photos"
         if left_out:
             note += f" (not yet: {', '.join(left_out)}, fewer than {MIN_MARKS_PER_VIEW} marks)"
         return {"draft": True, "marks": True, "message": note, "left_out": left_out}
