@@ -477,3 +477,27 @@ def test_marking_the_sample_in_the_browser(
             for u in ui.requests
         )
         ui.page.close()
+
+
+@pytest.mark.parametrize("count", [2, 3])
+def test_a_photo_with_few_marks_gets_suggestions_from_its_direction(
+    folder: Path, truth: dict[str, dict[str, tuple[float, float]]], count: int
+) -> None:
+    doc = _doc(truth)
+    forehead = doc["images"][1]
+    assert forehead["view"] == "forehead"
+    kept = ["right_pupil", "left_pupil", "nose_tip"][:count]
+    forehead["marks"] = {n: forehead["marks"][n] for n in kept}
+    out = advise(doc, folder)
+    # The other four photos are complete: the reconstruction runs without this one.
+    assert out["state"] == "solved", out["message"]
+    sug = out["suggestions"]["1"]
+    assert not set(sug) & set(kept)
+    err = {
+        n: float(np.hypot(*(np.array(xy) - truth["forehead"][n])))
+        for n, xy in sug.items()
+        if n in truth["forehead"]
+    }
+    assert len(err) >= 8
+    # A guide from the photo's direction alone: closer with a third mark.
+    assert np.median(list(err.values())) < (60.0 if count == 2 else 25.0), err

@@ -86,18 +86,21 @@ def _suggestions(
     return out
 
 
-def _solved(subject: Subject) -> dict[str, Any]:
+def _solved(subject: Subject, complete: Subject, keep: list[int]) -> dict[str, Any]:
+    """The help from the reconstruction of ``complete``, the photos ``keep`` of
+    ``subject`` (those with four marks or more); the others are posed by direction."""
     from ..reconstruct import reconstruct  # noqa: PLC0415
 
-    rec = reconstruct(subject)
+    rec = reconstruct(complete)
+    points = np.asarray(rec.points)
     poses = {
-        f: (np.asarray(p.rotation), np.asarray(p.translation), float(p.focal_px))
-        for f, p in enumerate(rec.views)
+        keep[k]: (np.asarray(p.rotation), np.asarray(p.translation), float(p.focal_px))
+        for k, p in enumerate(rec.views)
     }
-    index = {v: f for f, v in enumerate(s.view for s in subject.views)}
+    poses.update(_posed_by_direction(subject, points, set(poses)))
     suspects = [
         {
-            "image": index.get(s["view"], -1),
+            "image": keep[next(k for k, v in enumerate(complete.views) if v.view == s["view"])],
             "view": s["view"],
             "landmark": s["landmark"],
             "residual_px": round(float(s["residual_px"]), 2),
@@ -112,12 +115,83 @@ def _solved(subject: Subject) -> dict[str, Any]:
         "message": note,
         "rms_px": round(float(rec.rms_px), 3),
         "residuals": {
-            str(f): {k: round(float(r), 2) for k, r in p.residuals_px.items()}
-            for f, p in enumerate(rec.views)
+            str(keep[k]): {n: round(float(r), 2) for n, r in p.residuals_px.items()}
+            for k, p in enumerate(rec.views)
         },
         "suspects": suspects,
-        "suggestions": _suggestions(subject, np.asarray(rec.points), poses),
+        "suggestions": _suggestions(subject, points, poses),
     }
+
+
+#: Where each photo of the guide is taken from, (yaw, pitch) degrees seen from the head
+#: (yaw toward the person's left), for photos with too few marks to be posed by them.
+_DIRECTIONS = {
+    "front": (0.0, 0.0),
+    "forehead": (0.0, 32.0),
+    "chin": (0.0, -32.0),
+    "right": (-75.0, 0.0),
+    "left": (75.0, 0.0),
+}
+
+
+def _view_rotation(yaw: float, pitch: float) -> Array:
+    """Rows: the camera's x (image right), y (image down), z (forward) in the head
+    frame, for a camera at (yaw, pitch) looking at the head."""
+    a, b = math.radians(yaw), math.radians(pitch)
+    d = np.array([math.sin(a) * math.cos(b), math.sin(b), math.cos(a) * math.cos(b)])
+    z = -d
+    x = np.cross(np.array([0.0, -1.0, 0.0]), z)
+    x /= np.linalg.norm(x)
+    return np.stack([x, np.cross(z, x), z])
+
+
+def _translation(R: Array, pts: Array, obs: Array, focal: float, size: tuple[int, int]) -> Array:
+    """The translation that best projects ``pts`` onto ``obs`` with rotation R: linear,
+    (u - cx)(r3·X + tz) = f (r1·X + tx) and likewise for v."""
+    cam = pts @ R.T
+    du = obs[:, 0] - size[0] / 2.0
+    dv = obs[:, 1] - size[1] / 2.0
+    A = np.zeros((2 * len(pts), 3))
+    b = np.zeros(2 * len(pts))
+    A[0::2, 0], A[0::2, 2], b[0::2] = focal, -du, du * cam[:, 2] - focal * cam[:, 0]
+    A[1::2, 1], A[1::2, 2], b[1::2] = focal, -dv, dv * cam[:, 2] - focal * cam[:, 1]
+    t: Array = np.asarray(np.linalg.lstsq(A, b, rcond=None)[0], np.float64)
+    return t
+
+
+def _posed_by_direction(
+    subject: Subject, points: Array, posed: set[int]
+) -> dict[int, tuple[Array, Array, float]]:
+    """Poses of the photos with two or three marks: the direction the photo's view is
+    taken from (searched about it with three marks), the distance from the marks."""
+    H = head_frame(points)
+    centre = points.mean(axis=0)
+    out: dict[int, tuple[Array, Array, float]] = {}
+    for f, view in enumerate(subject.views):
+        if f in posed or view.view not in _DIRECTIONS or not 2 <= len(view.marks) < 4:
+            continue
+        idx = [LANDMARK_INDEX[n] for n in view.marks]
+        obs = np.array([view.marks[n] for n in view.marks])
+        pts = points[idx] - centre
+        focal = _focal(view)
+        yaw0, pitch0 = _DIRECTIONS[view.view]
+        grid = [(0.0, 0.0)]
+        if len(idx) == 3:
+            grid = [(dy, dp) for dy in range(-30, 31, 5) for dp in range(-20, 21, 5)]
+        best: tuple[float, Array, Array] | None = None
+        for dy, dp in grid:
+            R = _view_rotation(yaw0 + dy, pitch0 + dp) @ H
+            t = _translation(R, pts, obs, focal, (view.width, view.height))
+            cam = pts @ R.T + t
+            if np.any(cam[:, 2] <= 0):
+                continue
+            uv = focal * cam[:, :2] / cam[:, 2:3] + np.array([view.width, view.height]) / 2.0
+            err = float(np.sum((uv - obs) ** 2))
+            if best is None or err < best[0]:
+                best = (err, R, t - R @ centre)
+        if best is not None:
+            out[f] = (best[1], best[2], focal)
+    return out
 
 
 def _focal(view: Any) -> float:
@@ -219,6 +293,7 @@ def _rough(subject: Subject) -> dict[str, Any]:
             for i, name in enumerate(LANDMARKS)
             if marked[f, i]
         }
+    poses.update(_posed_by_direction(subject, points, set(poses)))
     short = [n for i, n in enumerate(LANDMARKS) if marked[:, i].sum() < 2]
     needs = f"{len(short)} landmark(s) need a second photo" if short else "every landmark has 2"
     return {
@@ -244,12 +319,14 @@ def advise(doc: dict[str, Any], base_dir: str | Path) -> dict[str, Any]:
         The document is malformed (a field, not its incompleteness).
     """
     subject = load_marks(doc, base_dir=base_dir, complete=False)
+    keep = [f for f, v in enumerate(subject.views) if len(v.marks) >= MIN_MARKS_PER_VIEW]
+    images = doc["images"]
     try:
-        complete = load_marks(doc, base_dir=base_dir)
+        complete = load_marks({**doc, "images": [images[f] for f in keep]}, base_dir=base_dir)
     except FaceSdkError:
         return _rough(subject)
     try:
-        return _solved(complete)
+        return _solved(subject, complete, keep)
     except FaceSdkError as exc:
         out = _rough(subject)
         out["state"] = "failed"
