@@ -303,7 +303,13 @@ def _spline_adaptation(
     return geometry, others
 
 
-def adapt(reconstruction: Any, *, detail: str = "default") -> FaceModel:
+def adapt(
+    reconstruction: Any,
+    *,
+    detail: str = "default",
+    photos: Mapping[str, NDArray[np.uint8]] | None = None,
+    masks: Mapping[str, NDArray[Any]] | None = None,
+) -> FaceModel:
     """The generic head adapted to a person's reconstructed feature points (§2.2–2.4).
 
     1. Global adaptation (§2.2) of the whole head: skin, control mesh and eyes.
@@ -326,6 +332,12 @@ def adapt(reconstruction: Any, *, detail: str = "default") -> FaceModel:
         A :class:`~facesdk.Reconstruction`, or a (14, 3) array of points in metres.
     detail
         Resolution of the generic head (``"default"`` or ``"high"``).
+    photos, masks
+        RGB photos (and the user's own person masks) by view name: with either, the
+        head is also fitted to the person's outline in each photo
+        (:mod:`facesdk.silhouette`), the 14 landmarks held; ``reconstruction`` must
+        then be a :class:`~facesdk.Reconstruction` (its cameras). The report is the
+        model's ``outlines``.
 
     Returns
     -------
@@ -369,6 +381,11 @@ def adapt(reconstruction: Any, *, detail: str = "default") -> FaceModel:
         weights,
         targets,
     )
+    outlines = None
+    if photos or masks:
+        geometry, moved_others, outlines = _fit_outlines(
+            reconstruction, head, geometry, moved_others, nodes, weights, targets, photos, masks
+        )
     control = moved_others[0]
     mouth = {
         name: SurfaceMesh(
@@ -432,4 +449,42 @@ def adapt(reconstruction: Any, *, detail: str = "default") -> FaceModel:
         mouth=mouth,
         seam=head.seam,
         attach_sides=(head.node_sides, head.control_sides),
+        outlines=outlines,
     )
+
+
+def _fit_outlines(
+    reconstruction: Any,
+    head: Any,
+    geometry: Array,
+    others: list[Array],
+    nodes: NDArray[np.int64],
+    weights: Array,
+    targets: Array,
+    photos: Mapping[str, NDArray[np.uint8]] | None,
+    masks: Mapping[str, NDArray[Any]] | None,
+) -> tuple[Array, list[Array], Any]:
+    """The silhouette step of :func:`adapt`, then the landmarks put back exactly."""
+    from .reconstruction import head_frame  # noqa: PLC0415
+    from .silhouette import chin_height_of, fit_outlines  # noqa: PLC0415
+
+    views = getattr(reconstruction, "views", None)
+    if views is None:
+        raise AdaptationError(
+            "reconstruction: fitting the outlines needs a Reconstruction (its cameras), "
+            "not an array of points"
+        )
+    axes = head_frame(targets)
+    landmarks = np.einsum("lj,ljk->lk", weights, geometry[nodes])
+    fit = fit_outlines(
+        [geometry, *others],
+        head.geometry.faces,
+        landmarks,
+        views,
+        photos or {},
+        masks=masks,
+        head_axes=axes,
+        chin_height=chin_height_of(targets, axes),
+    )
+    geometry, others = _spline_adaptation(fit.parts[0], fit.parts[1:], nodes, weights, targets)
+    return geometry, others, fit

@@ -328,9 +328,24 @@ def _library(files: Sequence[Path]) -> Any:
     return load_library(*files)
 
 
+def _print_outlines(model: Any) -> None:
+    fit = getattr(model, "outlines", None)
+    if fit is None or not fit.views:
+        return
+    parts = []
+    for v in fit.views:
+        mm = "" if v.used else " (left out)"
+        parts.append(f"{v.view} IoU {v.iou_before:.3f} -> {v.iou_after:.3f}{mm}")
+    print("  outlines: " + ", ".join(parts))
+    for note in fit.notes:
+        print(f"  note: {note}")
+
+
 def _cmd_build(args: argparse.Namespace) -> int:
     from .pipeline import build
 
+    if args.overlay is not None:
+        _writable(args.overlay, folder=True)
     library = _library(args.expressions) if args.expressions else None
     progress = _progress("facesdk build")
     try:
@@ -346,12 +361,23 @@ def _cmd_build(args: argparse.Namespace) -> int:
             expressions=not args.no_expressions,
             library=library,
             glb_texture_size=args.glb_texture_size,
+            outlines=not args.no_outlines,
         )
     finally:
         if progress is not None:
             progress.clear()
     print(f"{args.marks}: face model written to {args.output}")
     _print_build(result, args.marks)
+    _print_outlines(result.model)
+    if args.overlay is not None:
+        from .marks import load_marks
+        from .overlay import write_outline_overlays, write_overlays
+        from .pipeline import subject_photos
+
+        subject = load_marks(args.marks)
+        paths = write_overlays(subject, result.reconstruction, args.overlay)
+        paths += write_outline_overlays(result.model, subject_photos(subject), args.overlay)
+        print(f"{args.overlay}: {len(paths)} overlay pictures")
     _warn_forced(result.reconstruction)
     return EXIT_OK
 
@@ -711,6 +737,17 @@ def build_parser() -> argparse.ArgumentParser:
     _expressions_option(b)
     b.add_argument(
         "--no-expressions", action="store_true", help="write a still face.glb, no morph targets"
+    )
+    b.add_argument(
+        "--no-outlines",
+        action="store_true",
+        help="shape the head from the 14 points alone, not also from the photos' outlines",
+    )
+    b.add_argument(
+        "--overlay",
+        type=Path,
+        metavar="DIR",
+        help="write the marks and the outlines used (the person's mask) over each photo",
     )
     b.set_defaults(run=_cmd_build)
 

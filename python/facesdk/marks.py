@@ -50,7 +50,7 @@ IPD_RANGE_MM = (30.0, 100.0)
 _log = logging.getLogger(__name__)
 
 _TOP_KEYS = ("version", "subject", "ipd_mm", "images")
-_IMAGE_KEYS = ("view", "file", "width", "height", "focal_px", "marks", "hidden")
+_IMAGE_KEYS = ("view", "file", "width", "height", "focal_px", "marks", "hidden", "mask")
 _PHOTO_SUFFIXES = (".jpg", ".jpeg", ".png", ".webp")
 
 
@@ -78,6 +78,9 @@ class View:
         Landmarks the user said are not visible in this photo (the marking tool's
         "not visible"), in landmark order. Informative only: an unmarked landmark is
         not visible either way.
+    mask : Path or None
+        The user's own mask of the person in this photo (white: the person), resolved
+        against the marks file's folder; used instead of the automatic segmentation.
     """
 
     view: str
@@ -88,6 +91,7 @@ class View:
     focal_px: float | None = None
     focal_source: str = "unknown"
     hidden: tuple[str, ...] = ()
+    mask: Path | None = None
 
     def points(self) -> NDArray[np.float64]:
         """(14, 2) float64 pixel coordinates in landmark order, NaN where not marked."""
@@ -139,6 +143,8 @@ class Subject:
             entry["marks"] = {n: list(v.marks[n]) for n in LANDMARKS if n in v.marks}
             if v.hidden:
                 entry["hidden"] = list(v.hidden)
+            if v.mask is not None:
+                entry["mask"] = os.path.relpath(v.mask, self.base_dir)
             images.append(entry)
         doc: dict[str, Any] = {"version": 1}
         if self.name is not None:
@@ -239,6 +245,28 @@ def _parse_hidden(
     return tuple(n for n in LANDMARKS if n in raw)
 
 
+def _parse_mask(
+    raw: object, label: str, base_dir: Path, size: tuple[int, int], w: _Where, *, check: bool
+) -> Path | None:
+    if raw is None:
+        return None
+    if not isinstance(raw, str) or not raw or "\x00" in raw:
+        raise w.error(f"{label}: mask", "must be a non-empty string (an image file name)")
+    path = (base_dir / raw).resolve()
+    if check:
+        try:
+            info = read_photo_info(path)
+        except PhotoError as exc:
+            raise w.error(f"{label}: mask", str(exc)) from None
+        if abs(info.width * size[1] - info.height * size[0]) > 0.01 * size[0] * size[1]:
+            raise w.error(
+                f"{label}: mask",
+                f"{info.width}x{info.height} is not the photo's {size[0]}x{size[1]} "
+                "(or a uniform scale of it)",
+            )
+    return path
+
+
 def _parse_image(
     index: int, raw: object, base_dir: Path, w: _Where, *, check_photos: bool, complete: bool
 ) -> View:
@@ -313,12 +341,13 @@ def _parse_image(
             raise w.error(where, f"[{x:g}, {y:g}] is outside the {width}x{height} image")
         marks[name] = (x, y)
     hidden = _parse_hidden(raw.get("hidden"), label, marks, w)
+    mask = _parse_mask(raw.get("mask"), label, base_dir, (width, height), w, check=check_photos)
     if complete and len(marks) < MIN_MARKS_PER_VIEW:
         raise w.error(
             f"{label}: marks",
             f"only {len(marks)} landmark(s) marked; a photo needs at least {MIN_MARKS_PER_VIEW}",
         )
-    return View(view, width, height, marks, file, focal, focal_source, hidden)
+    return View(view, width, height, marks, file, focal, focal_source, hidden, mask)
 
 
 def _parse(

@@ -58,6 +58,9 @@ class FaceModel:
     attach_sides : ((L,) uint8, (M,) uint8) or None
         The side of the mouth's cut of each skin node and control triangle, which the
         attachment keeps the lips to (see :func:`facesdk.attach`).
+    outlines : facesdk.silhouette.OutlineFit or None
+        How the head was fitted to the photos' outlines (:func:`facesdk.adapt` with
+        photos): the person's mask in each photo and the distances before and after.
     """
 
     geometry: SurfaceMesh
@@ -76,6 +79,7 @@ class FaceModel:
     texture: Texture | SkinTexture | None = None
     seam: NDArray[np.uint32] = field(default_factory=lambda: np.zeros((0, 2), np.uint32))
     attach_sides: tuple[NDArray[np.uint8], NDArray[np.uint8]] | None = None
+    outlines: Any = None
 
     def with_expressions(self, names: Any = None, *, library: Library | None = None) -> FaceModel:
         """This model with its expressions evaluated as morph targets: ``names`` (shapes

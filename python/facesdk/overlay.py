@@ -9,7 +9,9 @@ pixels; suspect marks are red.
 from __future__ import annotations
 
 import os
+from collections.abc import Mapping
 from pathlib import Path
+from typing import Any
 
 import cv2
 import numpy as np
@@ -127,4 +129,49 @@ def write_overlays(
         image = draw_overlay(subject, reconstruction, i, max_size=max_size)
         data = encode_image(image, "png")
         paths.append(write_bytes_atomic(folder / f"{i:02d}_{view.view}.png", data))
+    return paths
+
+
+def draw_outline(photo: NDArray[np.uint8], view: Any, model: Any) -> NDArray[np.uint8]:
+    """The photo at the outline fit's size, dimmed outside the person's mask, with the
+    person's outline (green) and the fitted model's (blue)."""
+    from .silhouette import _Cam, _render  # noqa: PLC0415
+
+    mask = view.mask
+    h, w = mask.shape
+    small = cv2.resize(photo, (w, h), interpolation=cv2.INTER_AREA).astype(np.float32)
+    out = np.where(mask[..., None], small, small * 0.35).astype(np.uint8)
+    person, _ = cv2.findContours(mask.astype(np.uint8), cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
+    cv2.drawContours(out, person, -1, (60, 220, 90), 1, cv2.LINE_AA)
+    if view.camera is not None:
+        cam = _Cam(view.camera, view.scale)
+        covered = (
+            _render(
+                np.asarray(model.geometry.vertices, np.float64), model.geometry.faces, cam
+            ).triangle
+            >= 0
+        )
+        fitted, _ = cv2.findContours(
+            covered.astype(np.uint8), cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE
+        )
+        cv2.drawContours(out, fitted, -1, (70, 150, 255), 1, cv2.LINE_AA)
+    return out
+
+
+def write_outline_overlays(
+    model: Any, photos: Mapping[str, NDArray[np.uint8]], out_dir: str | os.PathLike[str]
+) -> list[Path]:
+    """Write ``NN_view_outline.png`` for every photo whose outline the model was fitted
+    to (see :func:`draw_outline`); returns the paths (none without an outline fit)."""
+    fit = getattr(model, "outlines", None)
+    if fit is None:
+        return []
+    folder = Path(out_dir)
+    paths = []
+    for i, view in enumerate(fit.views):
+        if view.view not in photos:
+            continue
+        image = draw_outline(photos[view.view], view, model)
+        name = f"{i:02d}_{view.view}_outline.png"
+        paths.append(write_bytes_atomic(folder / name, encode_image(image, "png")))
     return paths

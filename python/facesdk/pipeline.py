@@ -140,6 +140,15 @@ def subject_photos(subject: Subject) -> dict[str, NDArray[np.uint8]]:
     }
 
 
+def subject_masks(subject: Subject) -> dict[str, NDArray[np.uint8]]:
+    """The user's own person masks (``images[].mask``), grey, by view name."""
+    out = {}
+    for view in subject.views:
+        if view.mask is not None and view.view != "extra":
+            out[view.view] = load_photo(view.mask).max(axis=2)
+    return out
+
+
 def describe_solution(rec: Reconstruction) -> str:
     """One line on how a reconstruction was reached: its rms, the iterations, whether
     the refinement ran, and whether the solution converged ("+ refinement" only when
@@ -198,6 +207,7 @@ def build(
     expressions: bool = True,
     library: Library | None = None,
     glb_texture_size: int = 1024,
+    outlines: bool = True,
 ) -> BuildResult:
     """Reconstruct, adapt and texture a face from a marks file and its photos, and give
     it its expressions.
@@ -225,6 +235,11 @@ def build(
         Evaluate the expressions (default: the built-in library) and animate the GLB.
     glb_texture_size
         Side of the texture in ``face.glb`` (``texture.png`` keeps ``texture_size``).
+    outlines
+        Fit the head to the person's outline in each photo (:mod:`facesdk.silhouette`;
+        the masks of ``images[].mask``, else GrabCut): the skull's height and length,
+        the forehead, nose bridge, jaw line and chin beyond what the 14 points say.
+        The report is ``result.model.outlines``.
 
     Raises
     ------
@@ -246,11 +261,13 @@ def build(
     if problem is not None and not force:
         raise ReconstructionError(problem)
     stage("adapt")
-    model = adapt(rec, detail=detail)
+    photos = subject_photos(subject)
+    masks = subject_masks(subject) if outlines else {}
+    model = adapt(rec, detail=detail, photos=photos if outlines else None, masks=masks)
     texture_png = None
-    if any(v.file is not None and v.view != "extra" for v in subject.views):
+    if photos:
         stage("texture")
-        texture = build_texture(model, rec.views, subject_photos(subject), size=texture_size)
+        texture = build_texture(model, rec.views, photos, size=texture_size)
         model = model.with_texture(texture)
         texture_png = encode_image(texture.image, "png")
     if expressions:
