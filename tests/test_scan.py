@@ -52,6 +52,7 @@ class Job:
     model: facesdk.FaceModel  # textured from the five photos
     front_only: facesdk.FaceModel  # textured from the front photo alone
     paper: facesdk.FaceModel  # the paper's blend alone: no gains, one band, one ring
+    points_only: facesdk.FaceModel  # shaped by the 14 points alone, not the outlines
     # rec frame = s R (scan frame) + t
     s: float
     rot: NDArray[np.float64]
@@ -68,8 +69,8 @@ def subject() -> ScanSubject:
 @pytest.fixture(scope="module")
 def job(subject: ScanSubject) -> Job:
     rec = facesdk.reconstruct(subject.marks)
-    model = facesdk.adapt(rec)
     photos = subject.photos
+    model = facesdk.adapt(rec, photos=photos)  # as facesdk build shapes it
     tex = facesdk.build_texture(model, rec.views, photos, size=1024)
     front = [v for v in rec.views if v.view == "front"]
     alone = facesdk.build_texture(model, front, {"front": photos["front"]}, size=1024)
@@ -89,6 +90,7 @@ def job(subject: ScanSubject) -> Job:
         model.with_texture(tex),
         model.with_texture(alone),
         model.with_texture(paper),
+        facesdk.adapt(rec),
         s,
         rot,
         t,
@@ -352,3 +354,73 @@ def test_no_seam_at_region_borders(
         assert ratios[-1] < 0.95, name
     assert np.mean(ratios) < 0.9
     assert set(REGIONS) >= {"front", "forehead", "chin"}
+
+
+def _above_chin(
+    vertices: NDArray[np.float64], faces: NDArray[np.int64], up: NDArray[np.float64], chin: float
+) -> NDArray[np.int64]:
+    """The triangles of a mesh above the chin's height: the head above the neck."""
+    out: NDArray[np.int64] = faces[(vertices[faces] @ up > chin).all(axis=1)]
+    return out
+
+
+def test_the_outlines_shape_the_head(
+    job: Job, views: dict[str, tuple[object, facesdk.Rendering]]
+) -> None:
+    """The model against the scan: the face surface, the skull above the brows, and the
+    outline of the head above the neck, shaped by the 14 points alone and with the
+    photos' outlines (what facesdk build does)."""
+    from facesdk import silhouette
+    from facesdk.reconstruction import head_frame
+
+    sub = job.subject
+    scan_v = job.s * sub.scan.vertices @ job.rot.T + job.t  # in the model's frame
+    tree = cKDTree(scan_module.surface_samples(scan_v, sub.scan.faces, n=6))
+    axes = head_frame(job.rec.points)
+    chin = silhouette.chin_height_of(job.rec.points, axes)
+    lm = {n: job.rec.points[i] for i, n in enumerate(facesdk.LANDMARKS)}
+    origin = (lm["right_pupil"] + lm["left_pupil"]) / 2
+    brow = ((lm["right_eyebrow_inner"] + lm["left_eyebrow_inner"]) / 2 - origin) @ axes[1]
+    lip = (lm["lip_center"] - origin) @ axes[1]
+    ears = np.mean([(lm[n] - origin) @ axes[2] for n in lm if "_ear_" in n])
+    scan_head = _above_chin(scan_v, sub.scan.faces, axes[1], chin)
+    cams = [views[name][0] for name in ("front", "forehead", "chin", "right", "left")]
+    cams += [views[name][0] for name in ("yaw-40", "yaw-20", "yaw+20", "yaw+40")]
+
+    def measure(model: facesdk.FaceModel) -> tuple[float, float, float, float, float]:
+        v = np.asarray(model.geometry.vertices, np.float64)
+        local = (v - origin) @ axes.T
+        d = tree.query(v)[0] * 1000
+        face = (
+            (local[:, 2] > ears + 0.03) & (local[:, 1] < brow + 0.045) & (local[:, 1] > lip - 0.045)
+        )
+        skull = local[:, 1] > brow + 0.01
+        head = _above_chin(v, np.asarray(model.geometry.faces, np.int64), axes[1], chin)
+        ious = []
+        for cam in cams:
+            small = silhouette._Cam(cam, 0.5)
+            ours = silhouette._render(v, head, small).triangle >= 0
+            truth = silhouette._render(scan_v, scan_head, small).triangle >= 0
+            ious.append(np.count_nonzero(ours & truth) / np.count_nonzero(ours | truth))
+        return (
+            float(np.median(d[face])),
+            float(np.percentile(d[face], 90)),
+            float(np.median(d[skull])),
+            float(np.percentile(d[skull], 90)),
+            float(np.median(ious)),
+        )
+
+    before = measure(job.points_only)
+    after = measure(job.model)
+    for label, m in (("14 points alone", before), ("with the outlines", after)):
+        print(
+            f"\n{label}: face surface {m[0]:.2f} mm median ({m[1]:.2f} at the 90th "
+            f"percentile), skull above the brows {m[2]:.2f} mm ({m[3]:.2f}), head outline "
+            f"IoU {m[4]:.3f} (median of 9 views)"
+        )
+    for v in job.model.outlines.views:
+        print(f"  {v.view}: {v.source}, IoU with its mask {v.iou_before:.3f} -> {v.iou_after:.3f}")
+    assert job.model.outlines.notes == []
+    assert after[0] < before[0] - 0.5 and after[0] < 2.0
+    assert after[2] < 4.0 and after[3] < 0.6 * before[3]
+    assert after[4] > 0.95 > before[4]
