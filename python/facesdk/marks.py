@@ -258,7 +258,7 @@ def _parse_mask(
             info = read_photo_info(path)
         except PhotoError as exc:
             raise w.error(f"{label}: mask", str(exc)) from None
-        if abs(info.width * size[1] - info.height * size[0]) > 0.01 * size[0] * size[1]:
+        if abs(info.width * size[1] - info.height * size[0]) > 0.01 * info.height * size[0]:
             raise w.error(
                 f"{label}: mask",
                 f"{info.width}x{info.height} is not the photo's {size[0]}x{size[1]} "

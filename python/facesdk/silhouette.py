@@ -4,9 +4,10 @@ volume), read from where the person ends in each photo.
 
 1. **Segmentation.** In each photo the person is cut out by OpenCV's GrabCut, seeded by a
    trimap from the model adapted to the 14 points, projected with that photo's camera:
-   well inside its outline, surely the person; far outside (:data:`BAND_M` in space,
-   enough for hair and for a generic skull that is centimetres off), surely background;
-   between, GrabCut decides from the colours. It runs at :data:`WORK_SIDE` pixels (the
+   more than :data:`INNER_M` inside its outline, surely the person (so its colours,
+   hair included, are learnt); more than :data:`BAND_M` outside (enough for hair and
+   for a generic skull that is centimetres off), surely background; between, GrabCut
+   decides from the colours. It runs at :data:`WORK_SIDE` pixels (the
    longer side), about 0.3 mm per pixel for a phone photo at arm's length. A user's own
    mask (``marks.json``'s ``images[].mask``) replaces it.
 2. **Constraints.** Along the model's projected outline, every few pixels, the 2-D
@@ -39,6 +40,7 @@ from .landmarks import LANDMARK_INDEX
 
 __all__ = [
     "BAND_M",
+    "INNER_M",
     "MAX_STEP_M",
     "WORK_SIDE",
     "OutlineFit",
@@ -52,8 +54,10 @@ Mask = NDArray[np.bool_]
 
 #: Longer side, in pixels, at which the photos are segmented and compared.
 WORK_SIDE = 800
-#: Width of GrabCut's undecided band on each side of the model's outline, in metres.
+#: Width of GrabCut's undecided band outside the model's outline, in metres ...
 BAND_M = 0.03
+#: ... and inside it: the person's colours (skin, hair) are learnt from what lies deeper.
+INNER_M = 0.008
 #: The largest displacement one outline point may ask for in one round, in metres.
 MAX_STEP_M = 0.025
 #: Spacing of the outline points, in pixels at :data:`WORK_SIDE`.
@@ -145,17 +149,24 @@ def _px_per_m(cam: _Cam, vertices: Array) -> float:
     return cam.focal_px / max(depth, 1e-6)
 
 
-def segment(photo: NDArray[np.uint8], model_mask: Mask, band_px: int) -> Mask:
+def segment(
+    photo: NDArray[np.uint8], model_mask: Mask, band_px: int, inner_px: int | None = None
+) -> Mask:
     """The person in ``photo`` (RGB, at the size of ``model_mask``) by GrabCut, seeded
-    by the model's projected mask: eroded by ``band_px``, surely the person; dilated by
+    by the model's projected mask: eroded by ``inner_px`` (default ``band_px``), surely
+    the person; dilated by
     it, beyond surely background; between, decided by GrabCut."""
     import cv2  # noqa: PLC0415
 
     band_px = max(2, int(band_px))
+    inner_px = band_px if inner_px is None else max(1, int(inner_px))
     m = model_mask.astype(np.uint8)
-    k = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * band_px + 1, 2 * band_px + 1))
-    inner = cv2.erode(m, k)
-    outer = cv2.dilate(m, k)
+
+    def disc(r: int) -> Any:
+        return cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r + 1, 2 * r + 1))
+
+    inner = cv2.erode(m, disc(inner_px))
+    outer = cv2.dilate(m, disc(band_px))
     trimap = np.full(m.shape, cv2.GC_BGD, np.uint8)
     trimap[outer > 0] = cv2.GC_PR_BGD
     trimap[m > 0] = cv2.GC_PR_FGD
@@ -383,8 +394,10 @@ def fit_outlines(
                 np.uint8,
             )
             model_mask = _render(moved[0], faces, wc).triangle >= 0
-            band = BAND_M * _px_per_m(wc, moved[0])
-            person = segment(photo, model_mask, round(band))
+            px_per_m = _px_per_m(wc, moved[0])
+            person = segment(
+                photo, model_mask, round(BAND_M * px_per_m), round(INNER_M * px_per_m)
+            )
             source = "grabcut"
             if np.count_nonzero(person & model_mask) < 0.5 * np.count_nonzero(model_mask):
                 source = "grabcut (failed: it kept less than half the head)"
