@@ -17,9 +17,11 @@ SUDO = $(if $(filter 0,$(shell id -u)),,sudo)
 install: $(STAMP) $(NODE_STAMP)
 
 # The Khronos glTF-Validator, and three.js with playwright-core for the renders of
-# tools/render_gltf.mjs, used by the tests (versions pinned in package-lock.json).
+# tools/render_gltf.mjs, used by the tests (versions pinned in package-lock.json); then
+# the viewer's copy of three.js in the package (tools/vendor_three.py).
 $(NODE_STAMP): package.json package-lock.json | $(CHROMIUM)
 	npm ci --no-audit --no-fund --loglevel=error
+	$(PYTHON) tools/vendor_three.py
 	touch $(NODE_STAMP)
 
 # Debian's Chromium, which playwright-core drives headless (it never downloads a browser).
@@ -72,4 +74,4 @@ bench: $(STAMP)
 	cargo bench -p facesdk-rig
 
 clean:
-	rm -rf $(VENV) target out node_modules
+	rm -rf $(VENV) target out node_modules python/facesdk/web/static/vendor

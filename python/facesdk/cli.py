@@ -317,6 +317,7 @@ def _cmd_demo(args: argparse.Namespace) -> int:
     print(f"  {result.photos[0].parent}: {len(result.photos)} photos")
     print(f"  {result.marks_path}")
     _print_build(result.build, result.marks_path)
+    _print_outlines(result.build.model)
     print(f"  {result.out_dir / 'overlays'}: {len(result.overlays)} overlay pictures")
     print(f"  3-D error against the known head: {result.error_mm:.2f} mm RMS over 14 points")
     return EXIT_OK

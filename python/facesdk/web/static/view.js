@@ -197,6 +197,7 @@ async function main() {
   api.shapes = shapes;
   api.recipes = recipes;
   api.clips = [...clipsByName.keys()];
+  api.durations = Object.fromEntries(gltf.animations.map((c) => [c.name, c.duration]));
   const landmarks = root.userData?.facesdk?.landmarks ?? {};
 
   // ---------------------------------------------------------------- weights
@@ -384,8 +385,9 @@ async function main() {
     return el(
       "figcaption",
       {},
-      el("b", {}, `${f.platform} · ${f.role}`),
-      el("span", {}, `${f.width}×${f.height} · ${kb} KB · ${kind}, ${f.frames} frames`),
+      el("b", {}, `${f.platform} ${f.role}`),
+      el("span", {}, `${f.width}×${f.height}, ${kb} KB`),
+      el("span", {}, `${kind}, ${f.frames} frames`),
     );
   }
 
@@ -393,9 +395,9 @@ async function main() {
     const alt = `${f.platform} ${f.role} (${f.name})`;
     if (f.mime.startsWith("video/")) {
       // muted + autoplay + loop: no play() call, whose promise a removal would reject
-      return el("video", { src: f.url, muted: true, autoplay: true, loop: true, playsInline: true, title: alt });
+      return el("video", { muted: true, autoplay: true, loop: true, playsInline: true, "aria-label": alt, src: f.url });
     }
-    return el("img", { src: f.url, alt, title: alt, decoding: "async" });
+    return el("img", { alt, decoding: "async", src: f.url });
   }
 
   async function showPreviews(name) {
@@ -418,7 +420,16 @@ async function main() {
     $("previews-status").textContent = files.length
       ? `${files.length} animated files; each as the app gets it.`
       : `No animated files for ${name}.`;
-    $("previews").replaceChildren(...files.map((f) => el("figure", { dataset: { mime: f.mime } }, media(f), caption(f))));
+    $("previews").replaceChildren(
+      ...files.map((f) =>
+        el(
+          "figure",
+          { dataset: { mime: f.mime }, title: `${f.name}: ${f.frames} frames in ${(f.duration_ms / 1000).toFixed(2)} s` },
+          media(f),
+          caption(f),
+        ),
+      ),
+    );
   }
 
   // ---------------------------------------------------------------- camera framing
@@ -484,7 +495,8 @@ async function main() {
 
   function tick(now) {
     requestAnimationFrame(tick);
-    const dt = Math.min(Math.max((now - last) / 1000, 0), 0.1);
+    // wall-clock time: a slow frame (software WebGL) skips ahead rather than slowing the clip
+    const dt = Math.min(Math.max((now - last) / 1000, 0), 1);
     last = now;
     let changed = controls.update(dt);
     if (action !== null) {
@@ -515,11 +527,19 @@ async function main() {
       return weights;
     },
     weights: composed,
-    play(name) {
+    play(name, { previews = true } = {}) {
       playClip(name);
-      showPreviews(name);
+      if (previews) showPreviews(name);
     },
     stop: stopClip,
+    // every slider to 0, no clip, drawn
+    neutral() {
+      stopClip();
+      zero(recipeW);
+      zero(shapeW);
+      applyWeights();
+      draw();
+    },
     showPreviews,
     frame,
     // resolves with the frame count after the next frame is drawn
