@@ -286,7 +286,17 @@ def test_the_server_refuses_what_it_must(folder: Path, tmp_path: Path) -> None:
         assert code == 400
         # Garbage on the socket, a request cut short, a closed connection: the server
         # goes on answering.
-        for junk in (b"\x16\x03\x01\x02\x00garbage\r\n\r\n", b"GET /x HTTP/1.1\r\nHost", b""):
+        cut_short = (
+            f"POST /{t}/api/marks HTTP/1.1\r\nHost: 127.0.0.1:{s.port}\r\n"
+            "Content-Type: application/json\r\nContent-Length: 5000\r\n\r\n"
+            '{"images": ['
+        ).encode()
+        for junk in (
+            b"\x16\x03\x01\x02\x00garbage\r\n\r\n",
+            b"GET /x HTTP/1.1\r\nHost",
+            b"",
+            cut_short,
+        ):
             with socket.create_connection(("127.0.0.1", s.port), timeout=5) as sock:
                 sock.sendall(junk)
         assert _raw(s, f"/{t}/api/session")[0] == 200
