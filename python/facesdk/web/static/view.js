@@ -53,8 +53,14 @@ function hideStatus() {
   $("status").hidden = true;
 }
 
+// The responses stay referenced for the page's life: Chromium may cancel the request of a
+// fetch whose Response is collected after its body is read but before the network says it
+// is finished, and reports it failed (net::ERR_ABORTED), which a loaded CPU makes likely.
+const held = [];
+
 async function getJSON(url) {
   const response = await fetch(url, { cache: "no-store" });
+  held.push(response);
   let body = null;
   try {
     body = await response.json();
@@ -63,6 +69,14 @@ async function getJSON(url) {
   }
   if (!response.ok) throw new Error(body?.error ?? `${url}: HTTP ${response.status}`);
   return body;
+}
+
+// The model's bytes (GLTFLoader.load would fetch them in a Response nobody holds).
+async function fetchModel() {
+  const response = await fetch("model.glb", { cache: "no-store" });
+  held.push(response);
+  if (!response.ok) throw new Error(`model.glb: HTTP ${response.status}`);
+  return response.arrayBuffer();
 }
 
 const clamp01 = (x) => Math.min(1, Math.max(0, x));
@@ -125,10 +139,10 @@ async function main() {
 
   // The meshopt decoder first, on its own, so that its promise has a handler at once: it
   // compiles WebAssembly, which a Content-Security-Policy without 'wasm-unsafe-eval'
-  // refuses; then the plain-JavaScript decoder takes over.
+  // refuses; then the plain-JavaScript decoder takes over (view?decoder=js asks for it).
   const { MeshoptDecoder } = await import("./vendor/three/addons/libs/meshopt_decoder.module.js");
   const wasm = MeshoptDecoder.ready.then(
-    () => true,
+    () => new URLSearchParams(location.search).get("decoder") !== "js",
     () => false,
   );
   const [THREE, { OrbitControls }, { GLTFLoader }, library] = await Promise.all([
@@ -181,7 +195,7 @@ async function main() {
   // ---------------------------------------------------------------- the model
   showStatus("Loading the model…");
   const loader = new GLTFLoader().setMeshoptDecoder(decoder);
-  const gltf = await loader.loadAsync("model.glb");
+  const gltf = await loader.parseAsync(await fetchModel(), "");
   const root = gltf.scene;
   scene.add(root);
   const morphed = []; // [mesh, influences as loaded]
@@ -527,7 +541,9 @@ async function main() {
       return weights;
     },
     weights: composed,
-    play(name, { previews = true } = {}) {
+    // as its button does; `loop` sets the checkbox first
+    play(name, { previews = true, loop: repeat = null } = {}) {
+      if (repeat !== null) loop.checked = Boolean(repeat);
       playClip(name);
       if (previews) showPreviews(name);
     },
@@ -542,8 +558,12 @@ async function main() {
     },
     showPreviews,
     frame,
-    // resolves with the frame count after the next frame is drawn
-    nextFrame: () => new Promise((resolve) => waiters.push(resolve)),
+    // resolves with the frame count once the next frame is drawn
+    // (a frame is asked for, so that one comes even when nothing moves)
+    nextFrame() {
+      requestRender();
+      return new Promise((resolve) => waiters.push(resolve));
+    },
     frames: () => frames,
     playing: () => action !== null,
     // a landmark of the model (scene extras) in canvas pixels (CSS), or null
