@@ -81,25 +81,11 @@ def browser() -> Iterator[Any]:
         b.close()
 
 
-def _allow_wasm(route: Any) -> None:
-    """The page as the server sends it, its Content-Security-Policy allowing WebAssembly."""
-    response = route.fetch()
-    headers = dict(response.headers)
-    csp = headers["content-security-policy"]
-    if "'wasm-unsafe-eval'" not in csp:
-        headers["content-security-policy"] = csp.replace(
-            "script-src 'self'", "script-src 'self' 'wasm-unsafe-eval'"
-        )
-    route.fulfill(response=response, headers=headers)
-
-
 class Viewer:
     """The viewer page, recording what it logs and asks for."""
 
-    def __init__(self, browser: Any, url: str, *, wasm: bool = False) -> None:
+    def __init__(self, browser: Any, url: str) -> None:
         self.page = browser.new_page(viewport=VIEWPORT)
-        if wasm:
-            self.page.route(lambda u: urlsplit(u).path.endswith("/view"), _allow_wasm)
         self.problems: list[str] = []
         self.requests: list[str] = []
         self.page.on("console", self._console)
@@ -180,8 +166,7 @@ def _box(v: Viewer, shape: tuple[int, ...], centre: str, half: float) -> tuple[s
 
 
 def test_loads_with_no_console_message_and_stays_local(viewer: Viewer, server: Server) -> None:
-    decoder = viewer.js("facesdkView.decoder")
-    print(f"viewer ready in {viewer.load_s:.1f} s (meshopt decoder: {decoder})")
+    print(f"viewer ready in {viewer.load_s:.1f} s")
     assert viewer.problems == []
     assert viewer.requests, "no request recorded"
     for url in viewer.requests:
@@ -313,30 +298,6 @@ def test_the_clip_stickers_are_shown(viewer: Viewer) -> None:
     platforms = {item["caption"].split(" ")[0] for item in shown}
     assert {"telegram", "whatsapp", "imessage"} <= platforms, platforms
     assert viewer.problems == []
-
-
-def test_both_meshopt_decoders_draw_the_same(browser: Any, server: Server, viewer: Viewer) -> None:
-    """meshoptimizer's WebAssembly decoder (where the page's policy allows WebAssembly) and
-    the page's JavaScript one (static/meshopt_js.js) decode the model alike."""
-    pages = {}
-    if viewer.js("facesdkView.decoder") == "js":  # the server's policy refuses WebAssembly
-        pages["js"] = viewer
-    else:
-        pages["js"] = Viewer(browser, f"{server.url}?decoder=js")
-    pages["wasm"] = Viewer(browser, server.url, wasm=True)
-    drawn = {}
-    try:
-        for decoder, v in pages.items():
-            assert v.js("facesdkView.decoder") == decoder
-            v.neutral()
-            v.set("jawOpen", 0.6)
-            drawn[decoder] = v.canvas()
-            assert v.problems == []
-    finally:
-        for v in pages.values():
-            if v is not viewer:
-                v.close()
-    assert _diff(drawn["js"], drawn["wasm"]).max() == 0
 
 
 def test_says_so_when_three_is_not_installed(browser: Any, server: Server) -> None:

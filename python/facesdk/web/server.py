@@ -272,8 +272,9 @@ def create_app(
         headers = {
             "Cache-Control": "no-store",
             # Nothing leaves the machine: scripts, images and requests from this server only.
+            # ('wasm-unsafe-eval': meshoptimizer's decoder is WebAssembly; no eval.)
             "Content-Security-Policy": "default-src 'self' blob: data:; "
-            "script-src 'self'; style-src 'self' 'unsafe-inline'",
+            "script-src 'self' 'wasm-unsafe-eval'; style-src 'self' 'unsafe-inline'",
             "Referrer-Policy": "no-referrer",
         }
         return FileResponse(STATIC / f"{name}.html", headers=headers)

@@ -23,7 +23,6 @@ const api = {
   shapes: [],
   recipes: {},
   clips: [],
-  decoder: null,
   setWeight: () => {
     throw new Error("the viewer is not ready");
   },
@@ -137,26 +136,16 @@ async function main() {
     throw new Error("no model");
   }
 
-  // The meshopt decoder first, on its own, so that its promise has a handler at once: it
-  // compiles WebAssembly, which a Content-Security-Policy without 'wasm-unsafe-eval'
-  // refuses; then the plain-JavaScript decoder takes over (view?decoder=js asks for it).
-  const { MeshoptDecoder } = await import("./vendor/three/addons/libs/meshopt_decoder.module.js");
-  const wasm = MeshoptDecoder.ready.then(
-    () => new URLSearchParams(location.search).get("decoder") !== "js",
-    () => false,
-  );
-  const [THREE, { OrbitControls }, { GLTFLoader }, library] = await Promise.all([
-    import("./vendor/three/three.module.js"),
-    import("./vendor/three/addons/controls/OrbitControls.js"),
-    import("./vendor/three/addons/loaders/GLTFLoader.js"),
-    getJSON("api/expressions"),
-  ]);
-  let decoder = MeshoptDecoder;
-  api.decoder = "wasm";
-  if (!(await wasm)) {
-    decoder = (await import("./meshopt_js.js")).MeshoptDecoderJS;
-    api.decoder = "js";
-  }
+  const [THREE, { OrbitControls }, { GLTFLoader }, { MeshoptDecoder }, library] =
+    await Promise.all([
+      import("./vendor/three/three.module.js"),
+      import("./vendor/three/addons/controls/OrbitControls.js"),
+      import("./vendor/three/addons/loaders/GLTFLoader.js"),
+      import("./vendor/three/addons/libs/meshopt_decoder.module.js"),
+      getJSON("api/expressions"),
+    ]);
+  await MeshoptDecoder.ready;
+  const decoder = MeshoptDecoder;
 
   // ---------------------------------------------------------------- renderer, scene
   const canvas = $("canvas");
