@@ -300,8 +300,12 @@ function drawCanvas() {
     drawRing(cx, cy, 6, colour, false, name === app.current ? 2.5 : 1.5);
     ctx.fillStyle = colour;
     const res = residual(app.tab, name);
-    ctx.fillText(short(name) + (res !== undefined && (bad || res > 3) ? ` ${res.toFixed(1)} px` : ""),
-      cx + 9, cy - 8);
+    // Labels once zoomed in (they would cover each other before), and always for the
+    // highlighted and the suspect marks.
+    if (s >= 0.8 || bad || name === app.current) {
+      ctx.fillText(short(name) + (res !== undefined && (bad || res > 3) ? ` ${res.toFixed(1)} px` : ""),
+        cx + 9, cy - 8);
+    }
   }
   const sug = app.current && status(img, app.current) === "todo" ? suggestion(app.current) : null;
   if (sug) {
