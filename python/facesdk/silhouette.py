@@ -395,9 +395,7 @@ def fit_outlines(
             )
             model_mask = _render(moved[0], faces, wc).triangle >= 0
             px_per_m = _px_per_m(wc, moved[0])
-            person = segment(
-                photo, model_mask, round(BAND_M * px_per_m), round(INNER_M * px_per_m)
-            )
+            person = segment(photo, model_mask, round(BAND_M * px_per_m), round(INNER_M * px_per_m))
             source = "grabcut"
             if np.count_nonzero(person & model_mask) < 0.5 * np.count_nonzero(model_mask):
                 source = "grabcut (failed: it kept less than half the head)"
