@@ -14,14 +14,16 @@ test with the reason, except under CI (``CI=true``), where it fails: CI must run
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import shutil
 import signal
 import subprocess
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -32,6 +34,21 @@ ROOT = Path(__file__).resolve().parents[1]
 TOOL = ROOT / "tools" / "render_gltf.mjs"
 #: The browser: $FACESDK_CHROMIUM, else Debian's.
 CHROMIUM = Path(os.environ.get("FACESDK_CHROMIUM", "/usr/bin/chromium"))
+#: Its flags where the tests drive it from Python (the web tools' pages), as
+#: tools/render_gltf.mjs starts it: WebGL on SwiftShader, the background services off
+#: (this machine's network is closed). Not --disable-gpu: with it the compositor is
+#: software and reads every WebGL frame back, and Chromium then logs "GPU stall due to
+#: ReadPixels" warnings to the page's console at random.
+CHROMIUM_ARGS = (
+    "--no-sandbox",
+    "--use-angle=swiftshader",
+    "--enable-unsafe-swiftshader",
+    "--disable-quic",
+    "--no-first-run",
+    "--disable-background-networking",
+    "--disable-component-update",
+    "--disable-sync",
+)
 
 Array = NDArray[np.float64]
 
@@ -54,6 +71,21 @@ def missing() -> str | None:
     if not CHROMIUM.is_file():
         return f"no Chromium at {CHROMIUM} (`make install` installs Debian's chromium)"
     return None
+
+
+@contextlib.contextmanager
+def chromium() -> Iterator[Any]:
+    """Debian's Chromium, headless, under Python Playwright (closed on leaving)."""
+    from playwright.sync_api import sync_playwright
+
+    with sync_playwright() as pw:
+        browser = pw.chromium.launch(
+            executable_path=str(CHROMIUM), headless=True, args=list(CHROMIUM_ARGS)
+        )
+        try:
+            yield browser
+        finally:
+            browser.close()
 
 
 def require_browser() -> None:

@@ -28,16 +28,8 @@ from facesdk.web import Server
 from facesdk.web.assist import advise
 from facesdk.web.workspace import Workspace, guess_views
 
-CHROMIUM = Path(os.environ.get("FACESDK_CHROMIUM", "/usr/bin/chromium"))
-CHROMIUM_ARGS = [
-    "--no-sandbox",
-    "--disable-gpu",
-    "--disable-quic",
-    "--no-first-run",
-    "--disable-background-networking",
-    "--disable-component-update",
-    "--disable-sync",
-]
+from .browser import CHROMIUM, chromium
+
 SCREENSHOTS = Path(__file__).resolve().parents[1] / "docs" / "images"
 
 
@@ -76,7 +68,7 @@ def folder(sample: PhotographedSubject, tmp_path: Path) -> Path:
     return _photos(sample, tmp_path / "photos")
 
 
-def _doc(truth: dict[str, dict[str, tuple[float, float]]], **moved: Any) -> dict[str, Any]:
+def _doc(truth: dict[str, dict[str, tuple[float, float]]]) -> dict[str, Any]:
     images = []
     for view, marks in truth.items():
         images.append(
@@ -337,12 +329,8 @@ def test_the_command_line_serves_and_stops(folder: Path) -> None:
 def browser() -> Iterator[Any]:
     if not CHROMIUM.is_file():
         pytest.skip(f"no Chromium at {CHROMIUM} (make install puts Debian's there)")
-    from playwright.sync_api import sync_playwright
-
-    with sync_playwright() as pw:
-        b = pw.chromium.launch(executable_path=str(CHROMIUM), args=CHROMIUM_ARGS)
+    with chromium() as b:
         yield b
-        b.close()
 
 
 class _Page:

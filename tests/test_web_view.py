@@ -23,23 +23,11 @@ from PIL import Image
 
 from facesdk.web import Server
 
+from .browser import CHROMIUM, chromium
+
 ROOT = Path(__file__).resolve().parents[1]
-CHROMIUM = Path(os.environ.get("FACESDK_CHROMIUM", "/usr/bin/chromium"))
 VENDOR = ROOT / "python" / "facesdk" / "web" / "static" / "vendor" / "three" / "three.module.js"
 SCREENSHOT = ROOT / "docs" / "images" / "viewer.png"
-# WebGL on SwiftShader. Not --disable-gpu: with it the compositor is software and reads
-# every WebGL frame back, and Chromium then logs "GPU stall due to ReadPixels" warnings
-# to the page's console at random.
-CHROMIUM_ARGS = [
-    "--no-sandbox",
-    "--use-angle=swiftshader",
-    "--enable-unsafe-swiftshader",
-    "--disable-quic",
-    "--no-first-run",
-    "--disable-background-networking",
-    "--disable-component-update",
-    "--disable-sync",
-]
 VIEWPORT = {"width": 1280, "height": 800}
 
 if not CHROMIUM.is_file():
@@ -73,12 +61,8 @@ def server(model: Path) -> Iterator[Server]:
 
 @pytest.fixture(scope="module")
 def browser() -> Iterator[Any]:
-    from playwright.sync_api import sync_playwright
-
-    with sync_playwright() as pw:
-        b = pw.chromium.launch(executable_path=str(CHROMIUM), headless=True, args=CHROMIUM_ARGS)
+    with chromium() as b:
         yield b
-        b.close()
 
 
 class Viewer:

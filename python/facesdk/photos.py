@@ -33,7 +33,14 @@ if TYPE_CHECKING:
     from numpy.typing import NDArray
     from PIL import Image
 
-__all__ = ["MAX_PIXELS", "PhotoInfo", "focal_from_exif", "load_photo", "read_photo_info"]
+__all__ = [
+    "MAX_PIXELS",
+    "PhotoInfo",
+    "focal_from_exif",
+    "load_photo",
+    "read_photo_info",
+    "typical_focal_px",
+]
 
 #: Largest photo accepted, in pixels (a 108-megapixel phone photo is below it).
 MAX_PIXELS = 120_000_000
@@ -42,6 +49,13 @@ MAX_FILE_BYTES = 512 * 1024 * 1024
 
 _SUPPORTED = {"JPEG": "JPEG", "PNG": "PNG", "WEBP": "WebP"}
 _DIAGONAL_35MM = math.hypot(36.0, 24.0)  # mm; the diagonal of a 35 mm film frame
+
+
+def typical_focal_px(width: int, height: int) -> float:
+    """A phone's main camera (26 mm equivalent) at this photo size, in pixels: where
+    the reconstruction starts when a photo's focal length is unknown."""
+    return 26.0 * math.hypot(width, height) / _DIAGONAL_35MM
+
 
 # EXIF tags (CIPA DC-008).
 _ORIENTATION = 0x0112

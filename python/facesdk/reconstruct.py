@@ -13,7 +13,6 @@ The public names of all four modules are importable from here.
 
 from __future__ import annotations
 
-import math
 import os
 from collections.abc import Mapping
 from dataclasses import dataclass
@@ -38,6 +37,7 @@ from ._robust import Start, anatomy_deviations, leave_one_out_starts, plausible,
 from .errors import ReconstructionError
 from .landmarks import LANDMARK_INDEX, LANDMARKS
 from .marks import Subject, check_ipd_mm, load_marks
+from .photos import typical_focal_px
 from .reconstruction import Reconstruction, ViewPose, head_frame, load_reconstruction
 
 __all__ = [
@@ -127,13 +127,12 @@ def _initial_focal(subject: Subject) -> Array:
     The start need not be close: the refinement estimates the shared focal length
     (measured on synthetic subjects from 14 mm to 80 mm equivalent lenses).
     """
-    out = []
-    for v in subject.views:
-        if v.focal_px is not None:
-            out.append(v.focal_px)
-        else:
-            out.append(26.0 * math.hypot(v.width, v.height) / math.hypot(36.0, 24.0))
-    return np.array(out)
+    return np.array(
+        [
+            v.focal_px if v.focal_px is not None else typical_focal_px(v.width, v.height)
+            for v in subject.views
+        ]
+    )
 
 
 def _to_params(state: PaperState, focal: Array) -> Params:

@@ -29,6 +29,7 @@ from ..anthropometry import mean_head_points
 from ..errors import FaceSdkError
 from ..landmarks import LANDMARK_INDEX, LANDMARKS
 from ..marks import MIN_MARKS_PER_VIEW, Subject, load_marks
+from ..photos import typical_focal_px
 from ..reconstruction import head_frame
 
 __all__ = ["advise"]
@@ -195,10 +196,10 @@ def _posed_by_direction(
 
 
 def _focal(view: Any) -> float:
+    """The photo's focal length, or a phone's, as the reconstruction starts from."""
     if view.focal_px is not None:
         return float(view.focal_px)
-    # A typical phone lens, 26 mm equivalent, as the reconstruction starts from.
-    return 26.0 * math.hypot(view.width, view.height) / math.hypot(36.0, 24.0)
+    return typical_focal_px(view.width, view.height)
 
 
 def _pnp(model: Array, obs: Array, focal: float, size: tuple[int, int]) -> tuple[Array, Array]:
