@@ -32,9 +32,9 @@ import pytest
 from PIL import Image
 
 import facesdk
+from facesdk import batch
 from facesdk.expressions import default_library
 from facesdk.messaging import FrameStyle, package
-from facesdk.messaging.batch import run_jobs
 from facesdk.messaging.encode import encode
 from facesdk.messaging.frames import Frames, clip_times_ms, render_clip
 from facesdk.messaging.rules import PLATFORMS, Rule
@@ -178,7 +178,7 @@ def test_batch_keeps_both_cores_busy(face: Path, tmp_path: Path) -> None:
     rates = {}
     for workers in (1, 2):
         t0 = time.perf_counter()
-        results = list(run_jobs(jobs, tmp_path / f"w{workers}", workers=workers))
+        results = list(batch.run(jobs, tmp_path / f"w{workers}", workers=workers))
         dt = time.perf_counter() - t0
         assert all(r.ok for r in results), [r.error for r in results]
         rates[workers] = len(names) / dt

@@ -378,10 +378,12 @@ def test_cli_pack_and_batch(face_glb: Path, tmp_path: Path) -> None:
     )
     r = _cli("pack", "--batch", jobs, "-o", tmp_path / "batch", "--workers", "2")
     assert r.returncode == 2, r.stderr
-    lines = r.stdout.strip().splitlines()
-    assert any(line.startswith("good: 1 files") for line in lines), r.stdout
-    assert any(line.startswith("bad: error:") and "nowhere.glb" in line for line in lines)
-    assert lines[-1].startswith("1 of 3 jobs")
+    results = {d["line"]: d for d in map(json.loads, r.stdout.splitlines())}
+    assert results[1]["status"] == "ok" and results[1]["files"] == 2, r.stdout  # + manifest
+    assert results[2]["status"] == "failed" and "pack.model" in results[2]["error"]
+    assert "nowhere.glb" in results[2]["error"]
+    assert results[3]["status"] == "failed" and "not JSON" in results[3]["error"]
+    assert "3 jobs" in r.stderr and "1 done" in r.stderr and "2 failed" in r.stderr
     assert (tmp_path / "batch" / "good" / "glb" / "fear.glb").is_file()
     assert not (tmp_path / "batch" / "bad").exists()
     r = _cli("pack", face_glb, "--expression", "joy", "--platform", "fax", "-o", tmp_path / "x")

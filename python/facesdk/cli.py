@@ -123,6 +123,12 @@ def _check_workers(value: int) -> int:
     return value
 
 
+def _check_retries(value: int) -> int:
+    if not 0 <= value <= 100:
+        raise FaceSdkError(f"{value}: must be from 0 to 100")
+    return value
+
+
 _ipd_mm = _number_type("a number of millimetres", float, _check_ipd)
 _texture_size = _number_type("a whole number of texels", int, _check_texture_size)
 _seed = _number_type("a whole number", int, _check_seed)
@@ -435,22 +441,85 @@ def _size_text(n: int) -> str:
     return f"{n / 1e6:.2f} MB" if n >= 1e6 else f"{n / 1e3:.0f} KB"
 
 
-def _cmd_pack_batch(args: argparse.Namespace) -> int:
-    from .messaging.batch import run_jobs
+def _run_batch(
+    jobs: Path,
+    out: str,
+    *,
+    engine: str = "local",
+    workers: int | None = None,
+    retries: int = 2,
+    address: str | None = None,
+) -> int:
+    """``facesdk batch`` and ``facesdk pack --batch``: one result line (JSON) per job on
+    stdout, a progress bar on a terminal's stderr and a summary there at the end."""
+    import time
 
+    from . import batch
+    from .batch._jobs import is_url
+
+    if not is_url(out):
+        _writable(Path(out), folder=True)
+    results = batch.run(jobs, out, engine=engine, workers=workers, retries=retries, address=address)
+    bar = sys.stderr.isatty()
+    total = _count_jobs(jobs) if bar else 0
+    counts = {"ok": 0, "skipped": 0, "failed": 0}
+    t0 = time.perf_counter()
+    for r in results:
+        counts[r.status] += 1
+        if bar:
+            sys.stderr.write("\r\x1b[K")
+        print(r.to_json(), flush=True)
+        if bar:
+            sys.stderr.write(_batch_bar(counts, total, time.perf_counter() - t0))
+            sys.stderr.flush()
+    if bar:
+        sys.stderr.write("\r\x1b[K")
+    done = sum(counts.values())
+    seconds = time.perf_counter() - t0
+    print(
+        f"batch: {done} jobs in {seconds:.1f} s ({done / max(seconds, 1e-9):.2f} jobs/s): "
+        f"{counts['ok']} done, {counts['skipped']} done before, {counts['failed']} failed; "
+        f"outputs in {out}",
+        file=sys.stderr,
+    )
+    return EXIT_OK if counts["failed"] == 0 else EXIT_BAD_INPUT
+
+
+def _count_jobs(path: Path) -> int:
+    try:
+        with path.open("rb") as handle:
+            return sum(1 for line in handle if line.strip())
+    except OSError:
+        return 0
+
+
+def _batch_bar(counts: dict[str, int], total: int, seconds: float) -> str:
+    done = sum(counts.values())
+    rate = done / max(seconds, 1e-9)
+    width = 30
+    filled = round(width * done / total) if total else 0
+    eta = f", {max(0, total - done) / rate:.0f} s left" if total and rate > 0 else ""
+    return (
+        f"[{'#' * filled}{'.' * (width - filled)}] {done}/{total or '?'} jobs, "
+        f"{counts['failed']} failed, {rate:.2f} jobs/s{eta}"
+    )
+
+
+def _cmd_pack_batch(args: argparse.Namespace) -> int:
     if args.face is not None:
         raise PackagingError("pack --batch: give the jobs file, not a face.glb as well")
-    _writable(args.output, folder=True)
-    good = bad = 0
-    for r in run_jobs(args.batch, args.output, workers=args.workers):
-        if r.ok:
-            good += 1
-            print(f"{r.id}: {r.files} files, {_size_text(r.bytes)}, {r.seconds:.1f} s")
-        else:
-            bad += 1
-            print(f"{r.id}: error: {r.error}")
-    print(f"{good} of {good + bad} jobs packaged into {args.output}")
-    return EXIT_OK if bad == 0 else EXIT_BAD_INPUT
+    return _run_batch(args.batch, str(args.output), workers=args.workers)
+
+
+def _cmd_batch(args: argparse.Namespace) -> int:
+    return _run_batch(
+        args.jobs,
+        args.output,
+        engine=args.engine,
+        workers=args.workers,
+        retries=args.retries,
+        address=args.address,
+    )
 
 
 def _cmd_pack(args: argparse.Namespace) -> int:
@@ -785,7 +854,8 @@ def build_parser() -> argparse.ArgumentParser:
         description="Render expression clips of a face.glb and encode them as every file "
         "the chosen messaging platforms need (WhatsApp and Telegram stickers, iMessage, "
         "Signal and Discord APNG, GIF, the clip's GLB), each within its platform's limits, "
-        "with a manifest.json; --batch runs a JSON Lines file of such jobs in a process pool.",
+        "with a manifest.json; --batch runs a JSON Lines file of such jobs in a process pool "
+        "(the same as facesdk batch).",
     )
     pk.add_argument("face", type=Path, nargs="?", help="face.glb written by facesdk build")
     pk.add_argument(
@@ -820,6 +890,49 @@ def build_parser() -> argparse.ArgumentParser:
     )
     _expressions_option(pk)
     pk.set_defaults(run=_cmd_pack)
+
+    bt = _sub(
+        sub,
+        "batch",
+        help="run build and pack jobs from a JSON Lines file, here or on a Ray cluster",
+        description="Run the build and pack jobs of a JSON Lines file (docs/FORMATS.md, "
+        "'Batch jobs') into OUT/<id>/ for each job, OUT a folder or an fsspec URL "
+        "(s3://bucket/prefix). Each job's files appear whole with their job.json, or not at "
+        "all; a rerun skips the jobs already done, so a stopped batch resumes. One result "
+        "line (JSON) per job on stdout; exit code 2 when any job failed.",
+    )
+    bt.add_argument("jobs", type=Path, help="the jobs file (JSON Lines)")
+    bt.add_argument(
+        "-o", "--output", required=True, metavar="OUT", help="a folder or an fsspec URL"
+    )
+    bt.add_argument(
+        "--engine",
+        choices=["local", "ray", "serial"],
+        default="local",
+        help="local: a process pool here (default); ray: Ray tasks (pip install "
+        "'facesdk[ray]'); serial: one job after another in this process",
+    )
+    bt.add_argument(
+        "--workers",
+        type=_number_type("a whole number", int, _check_workers),
+        default=None,
+        metavar="N",
+        help="processes (local), or CPUs of the Ray instance it starts (default: one per core)",
+    )
+    bt.add_argument(
+        "--retries",
+        type=_number_type("a whole number", int, _check_retries),
+        default=2,
+        metavar="N",
+        help="times a job whose worker died is started again",
+    )
+    bt.add_argument(
+        "--address",
+        default=None,
+        metavar="URL",
+        help="the Ray cluster to run on (ray://host:10001, or auto); default: start one here",
+    )
+    bt.set_defaults(run=_cmd_batch)
 
     e = _sub(
         sub,

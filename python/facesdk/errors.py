@@ -11,6 +11,7 @@ from __future__ import annotations
 
 __all__ = [
     "AdaptationError",
+    "BatchError",
     "ExportError",
     "ExpressionError",
     "FaceSdkError",
@@ -65,6 +66,12 @@ class ExportError(FaceSdkError):
 
 class PackagingError(FaceSdkError):
     """Expression clips could not be packaged for a messaging platform."""
+
+
+class BatchError(FaceSdkError):
+    """A batch cannot run: its jobs file cannot be read, its output store cannot be
+    reached, or an engine is unknown or not installed. A bad job does not raise this
+    (its result carries the reason)."""
 
 
 class InternalError(FaceSdkError):
