@@ -52,7 +52,13 @@ def jobs_of(
     strings, in order; a line that is not a job, or reuses an earlier job's id, comes as
     a failed :class:`JobResult` in its place. Relative paths in a file are read
     against the file's folder, else against the current folder."""
-    lines, name, base = read_lines(source)
+    lines, name, base = read_lines(source)  # here: an unreadable file raises at once
+    return _checked(lines, name, base)
+
+
+def _checked(
+    lines: Iterator[tuple[int, object]], name: str, base: Any
+) -> Iterator[Job | JobResult]:
     # 8-byte digests of the ids seen: a million ids in tens of MB.
     seen: dict[bytes, int] = {}
     for number, raw in lines:

@@ -105,7 +105,7 @@ def _unknown(section: Mapping[str, Any], allowed: set[str], where: str) -> None:
     extra = sorted(set(section) - allowed)
     if extra:
         raise BatchError(
-            f"{where}: unknown key {', '.join(map(repr, extra))} "
+            f"{where}: unknown key{'s' if len(extra) > 1 else ''} {', '.join(map(repr, extra))} "
             f"(expected {', '.join(sorted(allowed))})"
         )
 
