@@ -227,6 +227,18 @@ def test_mark_and_view(files: dict[str, str], data: Any) -> None:
 
 
 @EXAMPLES
+@given(data=st.data())
+def test_batch(files: dict[str, str], data: Any) -> None:
+    jobs = data.draw(_path(files, "missing", "folder", "garbage", "broken", "not_marks"))
+    out = data.draw(_path(files, "folder", "out_under_file", "garbage"))
+    argv = ["batch", jobs, "-o", out, "--engine", data.draw(st.sampled_from(["serial", "local"]))]
+    for option, values in (("--workers", NUMBERS), ("--retries", NUMBERS), ("--engine", WORDS)):
+        if data.draw(st.booleans()):
+            argv += [option, data.draw(values)]
+    _check(argv)
+
+
+@EXAMPLES
 @given(argv=st.lists(WORDS, max_size=4))
 def test_any_words(argv: list[str]) -> None:
     # Commands that would run a job on their own (demo; head export writing a file

@@ -511,3 +511,48 @@ def test_readers_of_damaged_files(tmp_path: Path, content: bytes) -> None:
     ):
         _outcome(functools.partial(reader, path))
     _outcome(lambda: facesdk.import_labelme([path]))
+
+
+_BATCH_JOB: dict[str, Any] = {
+    "id": "j",
+    "build": {"marks": "/nowhere/marks.json", "detail": "phone"},
+    "pack": {"clips": ["joy"], "platforms": ["gif"]},
+}
+
+
+@FAST
+@given(st.data())
+def test_batch_jobs_never_raise(data: st.DataObject) -> None:
+    """A malformed job is a failed result with a message, never an exception."""
+    from facesdk import batch
+
+    job: Any = {k: dict(v) if isinstance(v, dict) else v for k, v in _BATCH_JOB.items()}
+    section = data.draw(st.sampled_from(["top", "build", "pack", "whole"]))
+    if section == "whole":
+        job = data.draw(MALFORMED)
+    elif section == "top":
+        job[data.draw(st.sampled_from(["id", "version", "build", "pack", "model"]))] = data.draw(
+            MALFORMED
+        )
+    else:
+        keys = ["marks", "texture_size", "detail", "outlines", "ipd_mm"]
+        if section == "pack":
+            keys = ["clips", "clip", "all", "platforms", "pack_name", "model"]
+        job[section][data.draw(st.sampled_from(keys))] = data.draw(MALFORMED)
+    out = tempfile.mkdtemp(prefix="facesdk-contract-")
+    atexit.register(shutil.rmtree, out, True)
+    [result] = list(batch.run([job], out, engine="serial"))
+    assert result.status == "failed" and result.error.strip() and "\n" not in result.error
+
+
+@FAST
+@given(st.data())
+def test_batch_run_arguments(data: st.DataObject) -> None:
+    from facesdk import batch
+
+    key = data.draw(st.sampled_from(["jobs", "out", "engine", "workers", "retries", "address"]))
+    out = tempfile.mkdtemp(prefix="facesdk-contract-")
+    atexit.register(shutil.rmtree, out, True)
+    args: dict[str, Any] = {"jobs": [_BATCH_JOB], "out": out, "engine": "serial"}
+    args[key] = data.draw(MALFORMED)
+    _outcome(lambda: list(batch.run(**args)))

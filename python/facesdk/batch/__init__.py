@@ -71,7 +71,8 @@ def _checked(
             job = parse_job(raw, where, line=number, base=base)
         except FaceSdkError as exc:
             ident = raw.get("id") if isinstance(raw, dict) else None
-            yield JobResult(ident if isinstance(ident, str) else "?", "failed", number, str(exc))
+            message = " ".join(str(exc).split())
+            yield JobResult(ident if isinstance(ident, str) else "?", "failed", number, message)
             continue
         key = hashlib.blake2b(job.id.encode(), digest_size=8).digest()
         if key in seen:
@@ -123,12 +124,14 @@ def run(
     an unreadable jobs file or an output that cannot be reached raises
     :class:`~facesdk.errors.BatchError`. A bad job never raises: its result says why.
     """
-    if engine not in ENGINES:
+    if not isinstance(engine, str) or engine not in ENGINES:
         raise BatchError(f"engine: expected one of {', '.join(ENGINES)}, got {engine!r:.40}")
     n = _whole(workers, "workers", 1) if workers is not None else (os.cpu_count() or 1)
     retries = _whole(retries, "retries", 0)
     if address is not None and (engine != "ray" or not isinstance(address, str) or not address):
         raise BatchError("address: only for engine ray (ray://host:10001 or auto)")
+    if on_start is not None and not callable(on_start):
+        raise BatchError(f"on_start: expected a function or None, got {on_start!r:.40}")
     store = Store(out)
     stream = jobs_of(jobs)
     if engine == "ray":

@@ -96,7 +96,7 @@ def _flag(value: object, where: str) -> bool:
 
 
 def _text(value: object, where: str) -> str:
-    if not isinstance(value, str) or not value.strip():
+    if not isinstance(value, str) or not value.strip() or "\x00" in value:
         raise BatchError(f"{where}: must be a non-empty string, got {value!r:.60}")
     return value
 
@@ -123,7 +123,7 @@ def _build_section(raw: object, where: str, base: Path | None) -> dict[str, Any]
             raise BatchError(f"{where}.{key}: must be a power of two, got {size}")
         out[key] = size
     detail = raw.get("detail", "default")
-    if detail not in _DETAILS:
+    if not isinstance(detail, str) or detail not in _DETAILS:
         raise BatchError(
             f"{where}.detail: expected one of {', '.join(_DETAILS)}, got {detail!r:.60}"
         )
@@ -167,7 +167,7 @@ def _pack_section(raw: object, where: str, base: Path | None, *, chained: bool) 
         out["clips"] = [_text(raw["clip"], f"{where}.clip")]
     else:
         clips = raw["clips"]
-        if clips == "all":
+        if isinstance(clips, str) and clips == "all":
             out["clips"] = "all"
         elif isinstance(clips, list) and clips and all(isinstance(c, str) and c for c in clips):
             out["clips"] = list(dict.fromkeys(clips))
@@ -198,7 +198,7 @@ def parse_job(raw: object, where: str, *, line: int = 0, base: Path | None = Non
     if not isinstance(raw, dict):
         raise BatchError(f"{where}: a job must be a JSON object, got {type(raw).__name__}")
     version = raw.get("version", JOBS_VERSION)
-    if version != JOBS_VERSION:
+    if not isinstance(version, int) or isinstance(version, bool) or version != JOBS_VERSION:
         raise BatchError(
             f"{where}: version: this facesdk reads version {JOBS_VERSION}, got {version!r:.20}"
         )
@@ -236,8 +236,9 @@ def read_lines(
         path = Path(source)
         try:
             handle = path.open("r", encoding="utf-8")
-        except OSError as exc:
-            raise BatchError(f"{path}: cannot be read ({exc.strerror or exc})") from None
+        except (OSError, ValueError) as exc:
+            reason = exc.strerror if isinstance(exc, OSError) and exc.strerror else exc
+            raise BatchError(f"{path}: cannot be read ({reason})") from None
 
         def lines() -> Iterator[tuple[int, object]]:
             with handle:
@@ -256,8 +257,17 @@ def read_lines(
 
         return lines(), str(path), path.parent.resolve()
 
+    try:
+        if isinstance(source, (Mapping, bytes, bytearray)):
+            raise TypeError
+        stream = iter(source)
+    except TypeError:
+        raise BatchError(
+            f"jobs: expected a jobs file or an iterable of jobs, got {type(source).__name__}"
+        ) from None
+
     def items() -> Iterator[tuple[int, object]]:
-        for number, item in enumerate(source, 1):
+        for number, item in enumerate(stream, 1):
             yield (
                 number,
                 _parse_json(item, f"jobs[{number - 1}]") if isinstance(item, str) else item,

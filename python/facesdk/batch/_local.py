@@ -99,7 +99,7 @@ def run_local(
 
     try:
         yield from fill()
-        pool.extend(spawn() for _ in range(min(workers, max(1, len(waiting)))))
+        pool.extend(spawn() for _ in range(min(workers, len(waiting))))
         while True:
             dispatch()
             busy = [w for w in pool if w.job is not None]

@@ -72,8 +72,8 @@ class Store:
     """An output root: a local folder (a path or ``file://``) or an fsspec URL."""
 
     def __init__(self, url: str | os.PathLike[str]) -> None:
-        text = os.fspath(url)
-        if not isinstance(text, str) or not text:
+        text = os.fspath(url) if isinstance(url, (str, os.PathLike)) else None
+        if not isinstance(text, str) or not text or "\x00" in text:
             raise BatchError(f"output: expected a folder or a URL, got {url!r:.60}")
         self.url = text
         self.fs: Any = None
