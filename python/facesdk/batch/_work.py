@@ -9,6 +9,7 @@ Neither raises for a bad job: its result carries the one-line reason.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import resource
@@ -108,8 +109,20 @@ def worker_name() -> str:
     return f"{os.uname().nodename}:{os.getpid()}"
 
 
+def reset_peak() -> None:
+    """Start this process's peak-memory count afresh (Linux: ``clear_refs`` 5), so that
+    a worker reports each job's own peak rather than the largest job's so far."""
+    with contextlib.suppress(OSError):
+        Path("/proc/self/clear_refs").write_text("5")
+
+
 def peak_rss_mb() -> float:
-    # ru_maxrss is in kilobytes on Linux, bytes on macOS.
+    """This process's peak resident memory since :func:`reset_peak` (MB)."""
+    # VmHWM, not ru_maxrss: a spawned process's ru_maxrss starts at its parent's.
+    with contextlib.suppress(OSError, ValueError):
+        for line in Path("/proc/self/status").read_text().splitlines():
+            if line.startswith("VmHWM:"):
+                return int(line.split()[1]) / 1024
     peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
     return peak / (1 << 20) if sys.platform == "darwin" else peak / 1024
 
@@ -163,6 +176,7 @@ class Half:
     stages: dict[str, float]
     seconds: float
     result: JobResult | None = None
+    peak_mb: float = 0.0
 
 
 class _Clock:
@@ -290,6 +304,7 @@ def start(job: Job, out: str, threads: int | None = None) -> Half:
     """The first half: stop at once when the job is done already (verified), else
     build when the job has a build section."""
     t0 = time.perf_counter()
+    reset_peak()
     stages: dict[str, float] = {}
     try:
         store = Store(out)
@@ -307,7 +322,7 @@ def start(job: Job, out: str, threads: int | None = None) -> Half:
         return Half({}, stages, 0.0, failed(job, "out of memory", seconds=time.perf_counter() - t0))
     except Exception as exc:  # a bug: this job fails, the others go on
         return Half({}, stages, 0.0, failed(job, f"internal error: {type(exc).__name__}: {exc}"))
-    return Half(files, stages, time.perf_counter() - t0)
+    return Half(files, stages, time.perf_counter() - t0, peak_mb=peak_rss_mb())
 
 
 def finish(
@@ -317,6 +332,8 @@ def finish(
     (or, with ``commit=False``, hand them back for the coordinator to commit)."""
     if half.result is not None:
         return half.result, None
+    if half.files:  # a build ran in the first half: count this half's peak alone
+        reset_peak()
     t0 = time.perf_counter()
     stages = dict(half.stages)
     before = half.seconds
@@ -327,9 +344,10 @@ def finish(
             files.update(_pack(job, half.files if job.build is not None else None, threads))
             stages["pack"] = time.perf_counter() - t
         if not commit:
-            return JobResult(
-                job.id, "ok", job.line, seconds=before + time.perf_counter() - t0, stages=stages
-            ), files
+            seconds = before + time.perf_counter() - t0
+            peak = max(peak_rss_mb(), half.peak_mb)
+            result = JobResult(job.id, "ok", job.line, seconds=seconds, stages=stages)
+            return result.again(worker=worker_name(), peak_rss_mb=peak), files
         t = time.perf_counter()
         manifest = Store(out).commit(job, files)
         stages["commit"] = time.perf_counter() - t
@@ -339,7 +357,8 @@ def finish(
         return failed(job, "out of memory", seconds=before + time.perf_counter() - t0), None
     except Exception as exc:
         return failed(job, f"internal error: {type(exc).__name__}: {exc}"), None
-    return done(job, "ok", manifest, before + time.perf_counter() - t0, stages), None
+    result = done(job, "ok", manifest, before + time.perf_counter() - t0, stages)
+    return result.again(peak_rss_mb=max(result.peak_rss_mb, half.peak_mb)), None
 
 
 def run_job(
