@@ -48,7 +48,6 @@ def run_ray(
     ray = _ray()
     started_here = False
     if not ray.is_initialized():
-        env = {"env_vars": {"RAYON_NUM_THREADS": "1", "OMP_NUM_THREADS": "1"}}
         try:
             if address is None:
                 ray.init(
@@ -56,14 +55,12 @@ def run_ray(
                     include_dashboard=False,
                     log_to_driver=False,
                     logging_level=logging.WARNING,
-                    runtime_env=env,
                 )
             else:
                 ray.init(
                     address=address,
                     log_to_driver=False,
                     logging_level=logging.WARNING,
-                    runtime_env=env,
                 )
         except Exception as exc:  # Ray raises ConnectionError, RuntimeError, ValueError …
             where = address or "a local Ray instance"
@@ -73,8 +70,11 @@ def run_ray(
         started_here = True
     try:
         cpus = int(ray.cluster_resources().get("CPU", 1)) or 1
-        first = ray.remote(num_cpus=1, max_retries=retries)(start)
-        second = ray.remote(num_cpus=1, max_retries=retries)(finish)
+        # One CPU per task, and the task's native thread pools sized to match.
+        env = {"env_vars": {"RAYON_NUM_THREADS": "1", "OMP_NUM_THREADS": "1"}}
+        options = {"num_cpus": 1, "max_retries": retries, "runtime_env": env}
+        first = ray.remote(**options)(start)
+        second = ray.remote(**options)(finish)
         commit = store.shared
         flying: dict[Any, Job] = {}
         source = iter(jobs)

@@ -305,6 +305,10 @@ def start(job: Job, out: str, threads: int | None = None) -> Half:
     build when the job has a build section."""
     t0 = time.perf_counter()
     reset_peak()
+    if threads is not None:
+        import cv2  # noqa: PLC0415
+
+        cv2.setNumThreads(threads)
     stages: dict[str, float] = {}
     try:
         store = Store(out)
