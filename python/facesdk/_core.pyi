@@ -442,8 +442,12 @@ def sample_texels(
     full_cos: float,
     view_angle: bool,
     tolerance: float,
+    photo_origin: tuple[int, int] = ...,
+    photo_size: tuple[int, int] | None = None,
 ) -> TexelSamples:
-    """Linear colour and viewing-angle weight of every texel in a photo."""
+    """Linear colour and viewing-angle weight of every texel in a photo; ``photo`` may
+    be a crop (its top-left pixel at ``photo_origin``) of a ``photo_size`` (width,
+    height) photo that holds every pixel the texels read."""
 
 def blend_two_band(
     colours: list[_F32],

@@ -786,11 +786,15 @@ def is_model_glb(path: str | os.PathLike[str]) -> bool:
     return isinstance(info, dict) and info.get("version") == MODEL_VERSION and "arrays" in info
 
 
-def load_model(source: str | os.PathLike[str] | bytes) -> Any:
+def load_model(
+    source: str | os.PathLike[str] | bytes, *, targets: Sequence[str] | None = None
+) -> Any:
     """A :class:`~facesdk.FaceModel` from a ``face.glb`` that facesdk wrote (a path or
     the file's bytes): skin, eyes, mouth, texture, landmarks, regions, parts, control
     mesh and attachment (recomputed from the stored rig data, as ``facesdk.adapt``
-    made it) and every morph target the file carries.
+    made it) and every morph target the file carries, or of those only the ones named
+    in ``targets`` (each target of the skin and its parts is 1 MB: a job that plays a
+    few clips need not hold all of them).
 
     Raises
     ------
@@ -813,13 +817,15 @@ def load_model(source: str | os.PathLike[str] | bytes) -> Any:
         gltf = _gltf(data)
     except FaceSdkError as exc:
         raise ExportError(f"{where}: {exc}") from None
+    del data
+    wanted = None if targets is None else {str(t) for t in targets}
     try:
-        return _model_from(gltf, where)
+        return _model_from(gltf, where, wanted)
     except (KeyError, IndexError, TypeError, ValueError, AttributeError) as exc:
         raise ExportError(f"{where}: not a face model written by facesdk ({exc!r})") from None
 
 
-def _model_from(gltf: Any, where: str) -> Any:
+def _model_from(gltf: Any, where: str, wanted: set[str] | None = None) -> Any:
     from .model import FaceModel  # noqa: PLC0415
     from .render import SkinTexture  # noqa: PLC0415
     from .rig import attach  # noqa: PLC0415
@@ -848,7 +854,11 @@ def _model_from(gltf: Any, where: str) -> Any:
     normals = np.zeros((n_skin, 3))
     uvs = np.zeros((n_skin, 2))
     faces = np.zeros((n_tris, 3), np.int64)
-    names = list(info.get("targets", []))
+    stored = list(info.get("targets", []))
+    # The stored targets read (all, or those wanted), by their index in the file.
+    keep = [k for k, name in enumerate(stored) if wanted is None or name in wanted]
+    slot = {k: j for j, k in enumerate(keep)}
+    names = [stored[k] for k in keep]
     skin_targets = np.zeros((len(names), n_skin, 3), np.float32)
     skin_normal_targets = np.zeros_like(skin_targets)
 
@@ -870,9 +880,12 @@ def _model_from(gltf: Any, where: str) -> Any:
         uvs[vs] = r.accessor(p.attributes.TEXCOORD_0)
         skin_faces.append(vs[np.rint(r.accessor(p.indices)).astype(np.int64).reshape(-1, 3)])
         for k, target in enumerate(p.targets or []):
-            skin_targets[k, vs] = r.accessor(target["POSITION"]) * s
+            j = slot.get(k)
+            if j is None:
+                continue
+            skin_targets[j, vs] = r.accessor(target["POSITION"]) * s
             if "NORMAL" in target:
-                skin_normal_targets[k, vs] = r.accessor(target["NORMAL"])
+                skin_normal_targets[j, vs] = r.accessor(target["NORMAL"])
     faces = np.concatenate(skin_faces) if skin_faces else faces
     if len(faces) != n_tris:
         raise ExportError(f"{where}: {len(faces)} skin triangles, the extras say {n_tris}")
@@ -909,22 +922,14 @@ def _model_from(gltf: Any, where: str) -> Any:
                 ),
                 np.zeros((len(v), 2), np.float32),
             )
-            pos = (
-                np.stack([r.accessor(tt["POSITION"]) * s for tt in (p.targets or [])])
-                if p.targets
-                else np.zeros((0, len(v), 3))
-            )
-            nrm = (
-                np.stack(
-                    [
-                        r.accessor(tt["NORMAL"]) if "NORMAL" in tt else np.zeros((len(v), 3))
-                        for tt in (p.targets or [])
-                    ]
-                )
-                if p.targets
-                else np.zeros((0, len(v), 3))
-            )
-            moves[part] = (pos.astype(np.float32), nrm.astype(np.float32))
+            read = [tt for k, tt in enumerate(p.targets or []) if k in slot]
+            pos = np.zeros((len(read), len(v), 3), np.float32)
+            nrm = np.zeros((len(read), len(v), 3), np.float32)
+            for j, tt in enumerate(read):
+                pos[j] = r.accessor(tt["POSITION"]) * s
+                if "NORMAL" in tt:
+                    nrm[j] = r.accessor(tt["NORMAL"])
+            moves[part] = (pos, nrm) if p.targets else (pos[:0], nrm[:0])
         return out, moves
 
     eyes, eye_moves = part_meshes("eyes", _EYE_PARTS)

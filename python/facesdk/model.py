@@ -6,7 +6,6 @@ from dataclasses import dataclass, field, replace
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
-import trimesh
 from numpy.typing import NDArray
 
 from .export import GltfImage, GltfMesh
@@ -137,6 +136,8 @@ class FaceModel:
 
     def to_trimesh(self) -> Any:
         """The skin as a ``trimesh.Trimesh`` (UVs as its texture visuals)."""
+        import trimesh  # noqa: PLC0415  (trimesh and the SciPy it loads: 60 MB, 0.6 s)
+
         return trimesh.Trimesh(
             vertices=self.geometry.vertices,
             faces=self.geometry.faces,

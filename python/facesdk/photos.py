@@ -20,7 +20,7 @@ import sys
 import tempfile
 import threading
 import warnings
-from collections.abc import Iterator
+from collections.abc import Iterator, Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -35,6 +35,7 @@ if TYPE_CHECKING:
 
 __all__ = [
     "MAX_PIXELS",
+    "PhotoFiles",
     "PhotoInfo",
     "focal_from_exif",
     "load_photo",
@@ -306,3 +307,32 @@ def load_photo(path: str | Path, *, max_pixels: int = MAX_PIXELS) -> NDArray[np.
             f"does not match the header's {info.width}x{info.height}"
         )
     return oriented
+
+
+class PhotoFiles(Mapping[str, "NDArray[np.uint8]"]):
+    """Photos by name, decoded from their files (:func:`load_photo`) each time one is
+    looked up, and never kept: a mapping to hand :func:`facesdk.build_texture`, which
+    looks each photo up once, so that the photos are never all in memory at once (five
+    12-megapixel photos are 180 MB). Membership, iteration and ``len`` read no file."""
+
+    def __init__(
+        self, files: Mapping[str, str | os.PathLike[str]], *, max_pixels: int = MAX_PIXELS
+    ) -> None:
+        self._files = {str(name): Path(os.fspath(file)) for name, file in files.items()}
+        self._max_pixels = max_pixels
+
+    def __getitem__(self, name: str) -> NDArray[np.uint8]:
+        return load_photo(self._files[name], max_pixels=self._max_pixels)
+
+    def __contains__(self, name: object) -> bool:
+        return name in self._files
+
+    def __iter__(self) -> Iterator[str]:
+        return iter(self._files)
+
+    def __len__(self) -> int:
+        return len(self._files)
+
+    def __repr__(self) -> str:
+        files = {name: str(file) for name, file in self._files.items()}
+        return f"PhotoFiles({files!r})"

@@ -21,6 +21,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ._io import check_writable, encode_image, write_bytes_atomic
+from ._memory import release_free_memory
 from ._views import STANDARD_VIEWS
 from .adapt import adapt
 from .animated import model_glb, still_glb
@@ -28,7 +29,7 @@ from .errors import ExportError, ReconstructionError, RenderError
 from .head import SurfaceMesh
 from .marks import Subject, check_ipd_mm, load_marks
 from .model import FaceModel
-from .photos import load_photo
+from .photos import PhotoFiles, load_photo
 from .reconstruct import Reconstruction, reconstruct
 from .render import Camera, SkinTexture, render
 from .texture import build_texture, check_texture_size
@@ -140,6 +141,18 @@ def subject_photos(subject: Subject) -> dict[str, NDArray[np.uint8]]:
     }
 
 
+def subject_photo_files(subject: Subject) -> PhotoFiles:
+    """The photos of :func:`subject_photos` as a :class:`~facesdk.photos.PhotoFiles`:
+    each decoded when it is looked up, none kept in memory."""
+    return PhotoFiles(
+        {
+            view.view: view.file
+            for view in subject.views
+            if view.file is not None and view.view != "extra"
+        }
+    )
+
+
 def subject_masks(subject: Subject) -> dict[str, NDArray[np.uint8]]:
     """The user's own person masks (``images[].mask``), grey, by view name."""
     out = {}
@@ -147,6 +160,16 @@ def subject_masks(subject: Subject) -> dict[str, NDArray[np.uint8]]:
         if view.mask is not None and view.view != "extra":
             out[view.view] = load_photo(view.mask).max(axis=2)
     return out
+
+
+def _outline_photos(photos: PhotoFiles, rec: Reconstruction) -> dict[str, NDArray[np.uint8]]:
+    """The photos at the size :func:`facesdk.silhouette.fit_outlines` works at, each
+    decoded and shrunk in turn (the silhouette step shrinks them to that size itself;
+    shrunk here, the full photos are never held together)."""
+    from .silhouette import work_photo  # noqa: PLC0415
+
+    cameras = {view.view: view for view in rec.views}
+    return {name: work_photo(photos[name], cameras[name]) for name in photos if name in cameras}
 
 
 def describe_solution(rec: Reconstruction) -> str:
@@ -261,15 +284,22 @@ def build(
     if problem is not None and not force:
         raise ReconstructionError(problem)
     stage("adapt")
-    photos = subject_photos(subject)
+    # Each photo is decoded twice, never all at once at full size: here, shrunk to the
+    # size the outlines are found at, and in the texture step, one at a time.
+    photos = subject_photo_files(subject)
     masks = subject_masks(subject) if outlines else {}
-    model = adapt(rec, detail=detail, photos=photos if outlines else None, masks=masks)
+    outline_photos = _outline_photos(photos, rec) if outlines else None
+    model = adapt(rec, detail=detail, photos=outline_photos, masks=masks)
+    del outline_photos
+    release_free_memory()
     texture_png = None
     if photos:
         stage("texture")
         texture = build_texture(model, rec.views, photos, size=texture_size)
         model = model.with_texture(texture)
         texture_png = encode_image(texture.image, "png")
+        del texture
+        release_free_memory()
     if expressions:
         stage("expressions")
         model = model.with_expressions(library=library)

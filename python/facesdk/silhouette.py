@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import math
 import os
+import threading
 from collections.abc import Callable, Mapping, Sequence
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
@@ -47,6 +48,7 @@ __all__ = [
     "OutlineView",
     "fit_outlines",
     "segment",
+    "work_photo",
 ]
 
 Array = NDArray[np.float64]
@@ -141,6 +143,19 @@ def _render(vertices: Array, faces: NDArray[Any], cam: _Cam) -> Any:
         lights=[],
         ambient=1.0,
         cull_back_faces=False,
+    )
+
+
+def work_photo(photo: NDArray[np.uint8], camera: Any) -> NDArray[np.uint8]:
+    """``photo`` shrunk to the size :func:`fit_outlines` segments it at (the camera's
+    image with its longer side :data:`WORK_SIDE`), as :func:`fit_outlines` shrinks it;
+    given a photo at that size already, :func:`fit_outlines` uses it as it is. A caller
+    that holds the shrunk photos need not keep the full ones in memory."""
+    import cv2  # noqa: PLC0415
+
+    wc = _Cam(camera, _work_scale(camera))
+    return np.asarray(
+        cv2.resize(photo, (wc.width, wc.height), interpolation=cv2.INTER_AREA), np.uint8
     )
 
 
@@ -331,6 +346,41 @@ def _apply(points: Array, centres: Array, w: Array, sigma: float) -> Array:
     return out
 
 
+def _side_by_side(job: Callable[[Any], Any], items: Sequence[Any]) -> list[Any]:
+    """``job`` of each item, in order, run side by side (OpenCV and the renderer
+    release the GIL) on up to four threads, the calling thread one of them: what a
+    helper thread frees stays with that thread's heap for good (glibc returns a
+    thread's free memory to the system only beyond a threshold of tens of
+    megabytes), while the calling thread's goes back to the main heap, which can give
+    it back (:func:`facesdk._memory.release_free_memory`)."""
+    results: list[Any] = [None] * len(items)
+    order = iter(range(len(items)))
+    lock = threading.Lock()
+
+    def drain() -> None:
+        while True:
+            with lock:
+                k = next(order, None)
+            if k is None:
+                return
+            results[k] = job(items[k])
+
+    helpers = min(4, os.cpu_count() or 1, len(items)) - 1
+    if helpers < 1:
+        drain()
+        return results
+    with ThreadPoolExecutor(max_workers=helpers) as pool:
+        running = [pool.submit(drain) for _ in range(helpers)]
+        try:
+            drain()
+        finally:
+            for task in running:
+                task.exception()  # wait for each; an exception is raised below
+        for task in running:
+            task.result()
+    return results
+
+
 def fit_outlines(
     parts: Sequence[Array],
     faces: NDArray[Any],
@@ -389,10 +439,7 @@ def fit_outlines(
             ).astype(bool)
             source = "file"
         else:
-            photo = np.asarray(
-                cv2.resize(photos[name], (wc.width, wc.height), interpolation=cv2.INTER_AREA),
-                np.uint8,
-            )
+            photo = work_photo(photos[name], cam)
             model_mask = _render(moved[0], faces, wc).triangle >= 0
             px_per_m = _px_per_m(wc, moved[0])
             person = segment(photo, model_mask, round(BAND_M * px_per_m), round(INNER_M * px_per_m))
@@ -408,9 +455,7 @@ def fit_outlines(
             "source": source,
         }
 
-    # OpenCV and the renderer release the GIL: the photos are segmented side by side.
-    with ThreadPoolExecutor(max_workers=min(4, os.cpu_count() or 1)) as pool:
-        views = [v for v in pool.map(one, cameras) if v is not None]
+    views = [v for v in _side_by_side(one, list(cameras)) if v is not None]
 
     centres = _centres(moved[0], CENTRE_SPACING_M)
     notes: list[str] = []

@@ -35,6 +35,8 @@ raises :class:`~facesdk.errors.TextureError`.
 from __future__ import annotations
 
 import hashlib
+import itertools
+import math
 import time
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
@@ -48,6 +50,7 @@ from . import _core
 from ._arrays import check_bool, check_int, points, require, triangles
 from ._colour import linear_to_srgb8, srgb8_to_linear
 from ._io import encode_image
+from ._memory import release_free_memory
 from ._mesh import fit_sphere, join
 from .errors import TextureError
 from .head import REGIONS
@@ -171,13 +174,19 @@ def _region_weights(
 # Pyramids
 
 
-def _push_pull(image: F32, weight: F32, levels: int = 12) -> F32:
-    """Fill texels of zero weight from their weighted neighbours, coarse to fine."""
+def _push_pull(image: F32, weight: F32, levels: int = 12, *, overwrite: bool = False) -> F32:
+    """Fill texels of zero weight from their weighted neighbours, coarse to fine.
+
+    With ``overwrite`` a float32 ``image`` is used as the finest level's buffer (its
+    values are lost), which saves one image's memory."""
     if image.ndim == 2:
         image = image[..., None]
-    stack: list[tuple[F32, F32]] = []
-    img: F32 = (image * weight[..., None]).astype(np.float32)
+    if overwrite and image.dtype == np.float32 and image.flags.writeable:
+        img: F32 = np.multiply(image, weight[..., None], out=image)
+    else:
+        img = (image * weight[..., None]).astype(np.float32)
     w: F32 = weight.astype(np.float32)
+    stack: list[tuple[F32, F32]] = []
     for _ in range(levels):
         stack.append((img, w))
         if min(w.shape) <= 1:
@@ -188,33 +197,96 @@ def _push_pull(image: F32, weight: F32, levels: int = 12) -> F32:
         if img.ndim == 2:
             img = img[..., None]
         w = np.asarray(cv2.resize(w, half, interpolation=cv2.INTER_AREA), np.float32)
-    img_c, w_c = stack[-1]
-    filled = img_c / np.maximum(w_c, 1e-12)[..., None]
-    for img_l, w_l in reversed(stack[:-1]):
+    img_c, w_c = stack.pop()
+    filled: F32 = np.asarray(img_c / np.maximum(w_c, 1e-12)[..., None], np.float32)
+    del img_c, w_c, img, w
+    while stack:
+        # Finest last; each level's buffers are reused for its result and dropped.
+        img_l, w_l = stack.pop()
         h, wd = w_l.shape
-        up = cv2.resize(filled, (wd, h), interpolation=cv2.INTER_LINEAR)
+        up = np.asarray(cv2.resize(filled, (wd, h), interpolation=cv2.INTER_LINEAR), np.float32)
         if up.ndim == 2:
             up = up[..., None]
-        known = img_l / np.maximum(w_l, 1e-12)[..., None]
-        alpha = np.clip(w_l * 4.0, 0.0, 1.0)[..., None]
-        filled = alpha * known + (1 - alpha) * up
-    out: F32 = filled.astype(np.float32)
+        del filled
+        # alpha * known + (1 - alpha) * up, in place (one level-sized scratch plane).
+        plane = np.maximum(w_l, 1e-12)
+        known = np.divide(img_l, plane[..., None], out=img_l)
+        alpha = np.clip(np.multiply(w_l, 4.0, out=plane), 0.0, 1.0, out=plane)
+        np.multiply(known, alpha[..., None], out=known)
+        np.multiply(up, np.subtract(1, alpha, out=plane)[..., None], out=up)
+        filled = np.add(known, up, out=known)
+        del img_l, w_l, up, known, alpha, plane
+    out: F32 = np.asarray(filled, np.float32)
     return out
 
 
 # ---------------------------------------------------------------------------------------
+# The texels of a UV layout
+
+#: Texels per step of the texture step: every photo's samples of this many texels at a
+#: time (their colours, weights and blend sums), so the whole layout's per-photo arrays
+#: are never held at once.
+CHUNK_TEXELS = 1 << 18
+#: Pixels kept around the skin's projected outline when a photo is cropped to what its
+#: texels read.
+CROP_MARGIN_PX = 8
 
 
 @dataclass(frozen=True, eq=False)
 class _Layout:
-    """The texels of a UV layout: where they are on the surface and their regions."""
+    """The texels of a UV layout: where they are on the surface and their regions.
 
-    rows: NDArray[np.int64]
-    cols: NDArray[np.int64]
-    corner: NDArray[np.uint32]
+    Stored compactly (it is kept for the process): a texel's triangle rather than its
+    three corners, and the region weights as one region per texel outside the blend
+    bands and five weights per texel inside them only.
+    """
+
+    size: int
+    #: Texel index (row * size + column) of each texel on the skin, ascending.
+    index: NDArray[np.int32]
+    #: Each texel's triangle and the barycentric weights of its second and third corners.
+    triangle: NDArray[np.int32]
     bary: F32
-    #: (5, N): each region's photo's weight at each texel.
-    region_weights: F32
+    faces: NDArray[np.uint32]
+    #: The region whose photo takes a texel whole, −1 for the texels of the blend bands ...
+    region: NDArray[np.int8]
+    #: ... which are these (positions in ``index``, ascending), with their (5, n) weights.
+    band: NDArray[np.int32]
+    band_weights: F32
+
+    @property
+    def rows(self) -> NDArray[np.int64]:
+        """Each texel's row."""
+        out: NDArray[np.int64] = self.index.astype(np.int64) // self.size
+        return out
+
+    @property
+    def cols(self) -> NDArray[np.int64]:
+        """Each texel's column."""
+        out: NDArray[np.int64] = self.index.astype(np.int64) % self.size
+        return out
+
+    @property
+    def corner(self) -> NDArray[np.uint32]:
+        """(N, 3): the corners of each texel's triangle."""
+        out: NDArray[np.uint32] = self.faces[self.triangle]
+        return out
+
+    @property
+    def region_weights(self) -> F32:
+        """(5, N): each region's photo's weight at each texel."""
+        return self.region_weights_at(0, len(self.index))
+
+    def region_weights_at(self, lo: int, hi: int) -> F32:
+        """(5, hi − lo): :attr:`region_weights` of texels ``lo`` to ``hi``."""
+        k = self.band_weights.shape[0]
+        out = np.zeros((k, hi - lo), np.float32)
+        region = self.region[lo:hi]
+        pure = np.flatnonzero(region >= 0)
+        out[region[pure].astype(np.int64), pure] = 1.0
+        b0, b1 = np.searchsorted(self.band, [lo, hi])
+        out[:, self.band[b0:b1] - lo] = self.band_weights[:, b0:b1]
+        return out
 
 
 _LAYOUTS: dict[tuple[bytes, int, int], _Layout] = {}
@@ -225,6 +297,9 @@ def _layout(
 ) -> _Layout:
     """The texel layout of a UV layout, kept for the process (every model adapted from
     one generic head shares it)."""
+    uvs = np.asarray(uvs, np.float32)
+    faces = np.array(faces, np.uint32)
+    regions = np.asarray(regions, np.uint8)
     key = (
         hashlib.sha256(uvs.tobytes() + faces.tobytes() + regions.tobytes()).digest(),
         size,
@@ -234,62 +309,153 @@ def _layout(
     if cached is not None:
         return cached
     tri_map, bary_map = _uv_raster(uvs, faces, size)
-    rows, cols = np.nonzero(tri_map >= 0)
-    tri = tri_map[rows, cols]
-    corner = np.ascontiguousarray(faces[tri], dtype=np.uint32)
-    bary = np.ascontiguousarray(bary_map[rows, cols], dtype=np.float32)
-    per_vertex = _region_weights(faces.astype(np.int64), regions.astype(np.int64), len(uvs), rings)
-    # One row per region, contiguous: texels of triangles whose corners all belong to
-    # one region alone take it whole; the rest (the blend bands) interpolate.
-    k = per_vertex.shape[1]
-    region_weights = np.zeros((k, len(rows)), np.float32)
-    pure = (per_vertex.max(axis=1) >= 1.0)[faces.astype(np.int64)].all(axis=1)
+    flat = tri_map.reshape(-1)
+    index = np.flatnonzero(flat >= 0)
+    tri = np.ascontiguousarray(flat[index], dtype=np.int32)
+    bary = np.ascontiguousarray(bary_map.reshape(-1, 2)[index], dtype=np.float32)
+    del tri_map, bary_map, flat
+    faces64 = faces.astype(np.int64)
+    per_vertex = _region_weights(faces64, regions.astype(np.int64), len(uvs), rings)
+    # Texels of triangles whose corners all belong to one region alone take it whole;
+    # the rest (the blend bands) interpolate.
+    pure = (per_vertex.max(axis=1) >= 1.0)[faces64].all(axis=1)
     one = pure[tri]
-    region_weights[regions.astype(np.int64)[tri[one]], np.flatnonzero(one)] = 1.0
+    region = np.where(one, regions[tri].astype(np.int8), np.int8(-1)).astype(np.int8)
     band = np.flatnonzero(~one)
-    c = corner[band].astype(np.int64)
-    bb = bary[band]
-    w0 = (1.0 - bb[:, 0] - bb[:, 1])[:, None]
-    region_weights[:, band] = (
-        w0 * per_vertex[c[:, 0]] + bb[:, :1] * per_vertex[c[:, 1]] + bb[:, 1:] * per_vertex[c[:, 2]]
-    ).T
-    layout = _Layout(rows, cols, corner, bary, region_weights)
+    band_weights = np.empty((per_vertex.shape[1], len(band)), np.float32)
+    for start in range(0, len(band), CHUNK_TEXELS):
+        part = band[start : start + CHUNK_TEXELS]
+        c = faces64[tri[part]]
+        bb = bary[part]
+        w0 = (1.0 - bb[:, 0] - bb[:, 1])[:, None]
+        band_weights[:, start : start + len(part)] = (
+            w0 * per_vertex[c[:, 0]]
+            + bb[:, :1] * per_vertex[c[:, 1]]
+            + bb[:, 1:] * per_vertex[c[:, 2]]
+        ).T
+    layout = _Layout(
+        size,
+        index.astype(np.int32),
+        tri,
+        bary,
+        faces,
+        region,
+        band.astype(np.int32),
+        band_weights,
+    )
     if len(_LAYOUTS) >= 4:
         _LAYOUTS.pop(next(iter(_LAYOUTS)))
     _LAYOUTS[key] = layout
     return layout
 
 
-def _two_band(
-    colours: Sequence[F32],
-    weights: Sequence[F32],
-    seen: Sequence[F32],
-    rows: NDArray[np.int64],
-    cols: NDArray[np.int64],
-    size: int,
-    low_band_texels: int,
-) -> F32:
-    """Two-band blending (native): detail with the sharp weights, and the low
-    frequencies (variations wider than about ``low_band_texels``) with the weights
-    low-passed alike, so seams in exposure and shading spread over a wide band while
-    detail stays sharp.
+# ---------------------------------------------------------------------------------------
+# The low band of the two-band blend
 
-    The low band of each photo and the low-passed weights live on a grid a quarter of
-    ``low_band_texels`` coarser (box sums over the layout's texels, blurred), so the
-    result is ``Σ_k w_k (c_k − low_k) + Σ_k w̃_k low_k / Σ_k w̃_k``.
-    """
-    factor = max(2, low_band_texels // 4)
-    small = size // factor
-    cells = ((rows // factor) * small + cols // factor).astype(np.uint32)
-    out: F32 = _core.blend_two_band(
-        [require(c, np.float32) for c in colours],
-        [require(w, np.float32) for w in weights],
-        [require(s > 0, np.bool_) for s in seen],
-        cells,
-        small,
-        2.0,
-    )
+
+def _blur(grid: NDArray[np.float64], sigma: float) -> NDArray[np.float64]:
+    """Separable Gaussian blur of a square grid, edges repeated: a pass along the rows,
+    then one along the columns (the kernel and the order of the sums of
+    ``facesdk-render``'s ``blend_two_band``, so the result is the same to the bit)."""
+    radius = math.ceil(3.0 * sigma)
+    kernel = []
+    for i in range(-radius, radius + 1):
+        t = i / sigma
+        kernel.append(math.exp(-0.5 * (t * t)))
+    total = 0.0
+    for k in kernel:
+        total += k
+    kernel = [k / total for k in kernel]
+    n = grid.shape[0]
+    last = n - 1
+    positions = np.arange(n)
+    out = grid
+    for axis in (1, 0):
+        acc = np.zeros_like(out)
+        for j, k in enumerate(kernel):
+            taps = np.clip(positions + (j - radius), 0, last)
+            acc += k * np.take(out, taps, axis=axis)
+        out = acc
     return out
+
+
+def _cells(index: NDArray[np.int32], size: int, factor: int, small: int) -> NDArray[np.int64]:
+    """The coarse grid's cell of each texel (``factor`` × ``factor`` texels a cell)."""
+    rows, cols = np.divmod(index.astype(np.int64), size)
+    out: NDArray[np.int64] = (rows // factor) * small + cols // factor
+    return out
+
+
+@dataclass(eq=False)
+class _LowBand:
+    """The coarse grid of the two-band blend: per photo, the sums of its colours where
+    it sees a texel, how many it sees and its blend weights, per cell."""
+
+    factor: int
+    small: int
+    coverage: NDArray[np.float64]
+    sums: list[NDArray[np.float64]]
+    seen: list[NDArray[np.float64]]
+    weight: list[NDArray[np.float64]]
+
+    @classmethod
+    def empty(cls, factor: int, small: int, n_views: int) -> _LowBand:
+        count = small * small
+
+        def zeros() -> list[NDArray[np.float64]]:
+            return [np.zeros(count) for _ in range(n_views)]
+
+        return cls(
+            factor,
+            small,
+            np.zeros(count),
+            [np.zeros((3, count)) for _ in range(n_views)],
+            zeros(),
+            zeros(),
+        )
+
+    def add(
+        self,
+        cells: NDArray[np.int64],
+        colours: Sequence[F32],
+        weights: Sequence[F32],
+        angle_w: Sequence[F32],
+    ) -> None:
+        """Add one chunk of texels (each cell's texels all in one chunk, in order: the
+        sums are then those of one pass over every texel)."""
+        count = self.small * self.small
+        self.coverage += np.bincount(cells, minlength=count)
+        for k, (colour, weight, angle) in enumerate(zip(colours, weights, angle_w, strict=True)):
+            self.weight[k] += np.bincount(cells, weights=weight, minlength=count)
+            seen = angle > 0
+            where = cells[seen]
+            self.seen[k] += np.bincount(where, minlength=count)
+            seen_colour = colour[seen]
+            for ch in range(3):
+                self.sums[k][ch] += np.bincount(where, weights=seen_colour[:, ch], minlength=count)
+
+    def blend(self, sigma: float) -> tuple[list[F32], F32]:
+        """Each photo's low band (its colour where it sees, blurred) and the low bands
+        blended with the low-passed weights, per cell."""
+        small = self.small
+        coverage = _blur(self.coverage.reshape(small, small), sigma).ravel()
+        lows: list[F32] = []
+        acc = np.zeros((small * small, 3))
+        norm = np.zeros(small * small)
+        for k in range(len(self.sums)):
+            sums = [_blur(self.sums[k][ch].reshape(small, small), sigma).ravel() for ch in range(3)]
+            seen = np.maximum(_blur(self.seen[k].reshape(small, small), sigma).ravel(), 1e-9)
+            weight = _blur(self.weight[k].reshape(small, small), sigma).ravel()
+            low = np.stack([s / seen for s in sums], axis=1).astype(np.float32)
+            w = weight / np.maximum(coverage, 1e-9)
+            norm += w
+            acc += w[:, None] * low.astype(np.float64)
+            lows.append(low)
+        blended: F32 = (acc / np.maximum(norm, 1e-9)[:, None]).astype(np.float32)
+        return lows, blended
+
+
+# ---------------------------------------------------------------------------------------
 
 
 def _occluders(model: Any) -> tuple[F32, NDArray[np.uint32]]:
@@ -377,40 +543,80 @@ def check_texture_size(size: object) -> None:
         raise TextureError(f"size: must be a power of two from 64 to 8192, got {size!r}")
 
 
-def _photos_for(
+@dataclass(eq=False)
+class _View:
+    """One photo as the texture step reads it: its camera, its pixels (the whole photo
+    or the crop of it that its texels can read) and its depth map."""
+
+    name: str
+    camera: CameraLike
+    photo: NDArray[np.uint8]
+    origin: tuple[int, int]
+    full_size: tuple[int, int]
+    depth: F32
+    depth_scale: float
+
+
+def _named_views(
     views: Sequence[CameraLike], photos: Mapping[str, NDArray[np.uint8]]
-) -> list[tuple[str, CameraLike, NDArray[np.uint8]]]:
-    """Each photo with its camera, checked: an RGB uint8 image at a uniform scale of the
-    camera's size."""
+) -> list[tuple[str, CameraLike]]:
+    """The views that have a photo, their cameras checked; the photos themselves are
+    looked up later, one at a time (see :func:`_checked_photo`)."""
     if not isinstance(photos, Mapping):
         raise TextureError(f"photos: expected a mapping of view name to image, got {photos!r}")
     if isinstance(views, (str, bytes)) or not isinstance(views, Sequence):
         raise TextureError(f"views: expected a sequence of cameras, got {views!r:.60}")
-    cams: list[tuple[str, CameraLike, NDArray[np.uint8]]] = []
+    out: list[tuple[str, CameraLike]] = []
     for k, view in enumerate(views):
         name = str(getattr(view, "view", ""))
         if name not in photos:
             continue
         check_camera(view, TextureError, what=f"views[{k}] ({name})")
-        photo = np.asarray(photos[name])
-        if photo.ndim != 3 or photo.shape[2] != 3 or photo.dtype != np.uint8 or not photo.size:
-            raise TextureError(
-                f"photo {name!r}: expected an (h, w, 3) uint8 RGB image, "
-                f"got {photo.dtype} {photo.shape}"
-            )
-        h, w = photo.shape[:2]
-        if abs(w / view.width - h / view.height) > 0.01 * w / view.width:
-            raise TextureError(
-                f"photo {name!r}: {w}x{h} pixels do not match its camera's "
-                f"{view.width}x{view.height} (not a uniform scale)"
-            )
-        cams.append((name, view, require(photo, np.uint8)))
+        out.append((name, view))
     unknown = sorted(set(photos) - {str(getattr(v, "view", "")) for v in views})
     if unknown:
         raise TextureError(f"photos {unknown}: no camera of that name in the reconstruction")
-    if not cams:
+    if not out:
         raise TextureError("no photo matches a camera of the reconstruction")
-    return cams
+    return out
+
+
+def _checked_photo(name: str, view: CameraLike, image: Any) -> NDArray[np.uint8]:
+    """A photo checked: an RGB uint8 image at a uniform scale of its camera's size."""
+    photo = np.asarray(image)
+    if photo.ndim != 3 or photo.shape[2] != 3 or photo.dtype != np.uint8 or not photo.size:
+        raise TextureError(
+            f"photo {name!r}: expected an (h, w, 3) uint8 RGB image, "
+            f"got {photo.dtype} {photo.shape}"
+        )
+    h, w = photo.shape[:2]
+    if abs(w / view.width - h / view.height) > 0.01 * w / view.width:
+        raise TextureError(
+            f"photo {name!r}: {w}x{h} pixels do not match its camera's "
+            f"{view.width}x{view.height} (not a uniform scale)"
+        )
+    out: NDArray[np.uint8] = require(photo, np.uint8)
+    return out
+
+
+def _crop(
+    photo: NDArray[np.uint8], view: CameraLike, vertices: NDArray[Any]
+) -> tuple[NDArray[np.uint8], tuple[int, int]]:
+    """The part of ``photo`` its texels can read: the skin's projected bounding box and
+    a margin (bilinear reads and rounding), and its top-left pixel; the whole photo
+    when the skin reaches behind the camera or the box is most of the photo."""
+    h, w = photo.shape[:2]
+    uv, z = project(vertices, view)
+    if not len(z) or not (np.all(np.isfinite(uv)) and float(z.min()) > 1e-3):
+        return photo, (0, 0)
+    sx, sy = w / view.width, h / view.height
+    x0 = min(max(0, math.floor(float(uv[:, 0].min()) * sx) - CROP_MARGIN_PX), w - 1)
+    y0 = min(max(0, math.floor(float(uv[:, 1].min()) * sy) - CROP_MARGIN_PX), h - 1)
+    x1 = max(min(w, math.ceil(float(uv[:, 0].max()) * sx) + CROP_MARGIN_PX), x0 + 1)
+    y1 = max(min(h, math.ceil(float(uv[:, 1].max()) * sy) + CROP_MARGIN_PX), y0 + 1)
+    if (x1 - x0) * (y1 - y0) > 0.8 * w * h:
+        return photo, (0, 0)
+    return np.ascontiguousarray(photo[y0:y1, x0:x1]), (x0, y0)
 
 
 def _checked_model(model: Any) -> Any:
@@ -448,72 +654,15 @@ def _hidden_spheres(model: Any) -> F32:
     return out
 
 
-def _sample_photos(
-    model: Any,
-    cams: Sequence[tuple[str, CameraLike, NDArray[np.uint8]]],
-    layout: _Layout,
-    *,
-    view_angle: bool,
-) -> tuple[list[F32], list[F32]]:
-    """Per photo, the linear colour and viewing-angle weight of every texel (native,
-    parallel); zero weight where the photo does not see the texel. The skin and the
-    eyeballs hide the skin."""
-    g = model.geometry
-    vertices = require(g.vertices, np.float32)
-    normals = require(g.normals, np.float32)
-    hidden = _hidden_spheres(model)
-    occluder_v, occluder_f = _occluders(model)
-    colours: list[F32] = []
-    angle_w: list[F32] = []
-    for name, view, photo in cams:
-        # Depth test against what this camera saw, on a coarser depth map eroded so
-        # texels just behind a silhouette count as hidden.
-        scale = min(1.0, DEPTH_MAP_PX / max(view.width, view.height))
-        dw, dh = max(1, round(view.width * scale)), max(1, round(view.height * scale))
-        rotation = np.asarray(view.rotation, np.float64)
-        translation = np.asarray(view.translation, np.float64)
-        small = Camera(rotation, translation, view.focal_px * scale, dw, dh)
-        depth = render_mesh(occluder_v, occluder_f, small, supersample=1, specular=0.0).depth
-        depth = require(cv2.erode(depth, np.ones((3, 3), np.uint8)), np.float32)
-        samples = _core.sample_texels(
-            vertices,
-            normals,
-            layout.corner,
-            layout.bary,
-            hidden,
-            require(rotation, np.float32),
-            [float(c) for c in translation],
-            float(view.focal_px),
-            int(view.width),
-            int(view.height),
-            depth,
-            float(scale),
-            photo,
-            grazing_cos=GRAZING_COS,
-            full_cos=FULL_COS,
-            view_angle=view_angle,
-            tolerance=DEPTH_TOLERANCE_M,
-        )
-        if not (samples.weight > 0).any():
-            raise TextureError(f"photo {name!r}: its camera sees nothing of the head")
-        colours.append(samples.colour)
-        angle_w.append(samples.weight)
-    return colours, angle_w
-
-
-def _photo_weights(names: Sequence[str], layout: _Layout, angle_w: Sequence[F32]) -> list[F32]:
+def _photo_weights(names: Sequence[str], region_weights: F32, angle_w: Sequence[F32]) -> list[F32]:
     """Each photo's weight at every texel, summing to 1 where any photo sees it: the
     region's photo (region-pair blend on the boundary bands) times the viewing angle;
     texels their regions' photos cannot see take the photos that see them best."""
-    n = len(layout.rows)
+    n = region_weights.shape[1]
     seen_any = np.any([w > 0 for w in angle_w], axis=0)
     weights = []
     for k, name in enumerate(names):
-        region = (
-            layout.region_weights[REGIONS.index(name)]
-            if name in REGIONS
-            else np.zeros(n, np.float32)
-        )
+        region = region_weights[REGIONS.index(name)] if name in REGIONS else np.zeros(n, np.float32)
         weights.append(region * angle_w[k])
     total = np.sum(weights, axis=0)
     lacking = np.flatnonzero((total < 0.05) & seen_any)
@@ -524,6 +673,66 @@ def _photo_weights(names: Sequence[str], layout: _Layout, angle_w: Sequence[F32]
     for k in range(len(names)):
         weights[k] /= total
     return weights
+
+
+class _Sampler:
+    """The native per-texel kernel for one model: visibility, viewing-angle weight and
+    linear colour of given texels in one photo."""
+
+    def __init__(self, model: Any, view_angle: bool) -> None:
+        g = model.geometry
+        self.vertices = require(g.vertices, np.float32)
+        self.normals = require(g.normals, np.float32)
+        self.hidden = _hidden_spheres(model)
+        self.view_angle = view_angle
+        self.occluders = _occluders(model)
+
+    def depth_map(self, view: CameraLike) -> tuple[F32, float]:
+        """What this camera saw of the skin and the eyes, on a coarser depth map eroded
+        so texels just behind a silhouette count as hidden."""
+        scale = min(1.0, DEPTH_MAP_PX / max(view.width, view.height))
+        dw, dh = max(1, round(view.width * scale)), max(1, round(view.height * scale))
+        rotation = np.asarray(view.rotation, np.float64)
+        translation = np.asarray(view.translation, np.float64)
+        small = Camera(rotation, translation, view.focal_px * scale, dw, dh)
+        occluder_v, occluder_f = self.occluders
+        depth = render_mesh(occluder_v, occluder_f, small, supersample=1, specular=0.0).depth
+        return require(cv2.erode(depth, np.ones((3, 3), np.uint8)), np.float32), float(scale)
+
+    def __call__(self, v: _View, corners: NDArray[np.uint32], bary: F32) -> Any:
+        cam = v.camera
+        return _core.sample_texels(
+            self.vertices,
+            self.normals,
+            corners,
+            bary,
+            self.hidden,
+            require(np.asarray(cam.rotation, np.float64), np.float32),
+            [float(c) for c in np.asarray(cam.translation, np.float64)],
+            float(cam.focal_px),
+            int(cam.width),
+            int(cam.height),
+            v.depth,
+            v.depth_scale,
+            v.photo,
+            grazing_cos=GRAZING_COS,
+            full_cos=FULL_COS,
+            view_angle=self.view_angle,
+            tolerance=DEPTH_TOLERANCE_M,
+            photo_origin=v.origin,
+            photo_size=v.full_size,
+        )
+
+
+def _chunks(layout: _Layout, rows_multiple: int) -> list[tuple[int, int]]:
+    """Texel ranges of whole bands of ``rows_multiple`` texture rows, about
+    :data:`CHUNK_TEXELS` texels each."""
+    size = layout.size
+    rows = max(rows_multiple, -(-CHUNK_TEXELS // size))
+    rows = -(-rows // rows_multiple) * rows_multiple
+    edges = np.searchsorted(layout.index, np.arange(0, size + rows, rows) * size)
+    edges[-1] = len(layout.index)
+    return [(int(a), int(b)) for a, b in itertools.pairwise(edges) if b > a]
 
 
 def build_texture(
@@ -569,7 +778,7 @@ def build_texture(
         A bad size or option, a bad camera, a photo that does not match its camera, no
         photo at all, or a photo whose camera sees nothing of the head.
     """
-    timings: dict[str, float] = {}
+    timings = dict.fromkeys(("surface", "sample", "weights", "blend", "fill"), 0.0)
     t0 = time.perf_counter()
     check_texture_size(size)
     check_int(low_band_texels, "low_band_texels", TextureError, low=8, high=1024)
@@ -582,8 +791,26 @@ def build_texture(
         ("view_angle", view_angle),
     ):
         check_bool(value, flag, TextureError)
-    cams = _photos_for(views, photos)
+    named = _named_views(views, photos)
     g = _checked_model(model)
+    sampler = _Sampler(model, view_angle)
+    names = [name for name, _ in named]
+    n_views = len(named)
+    # Each photo is looked up once (a mapping may decode it from its file then), read
+    # for the irises if it is the front one, and kept as the crop its texels can read.
+    pupils = [model.landmarks[f"{s}_pupil"] for s in ("right", "left")]
+    skin = np.asarray(g.vertices, np.float64)
+    iris = None
+    cams: list[_View] = []
+    for name, view in named:
+        photo = _checked_photo(name, view, photos[name])
+        if name == "front":
+            iris = _iris_colour(photo, view, pupils)
+        h, w = photo.shape[:2]
+        part, origin = _crop(photo, view, skin)
+        del photo
+        depth, depth_scale = sampler.depth_map(view)
+        cams.append(_View(name, view, part, origin, (w, h), depth, depth_scale))
     layout = _layout(
         np.asarray(g.uvs, np.float32),
         np.asarray(g.faces, np.uint32),
@@ -591,57 +818,124 @@ def build_texture(
         size,
         blend_rings,
     )
-    rows, cols = layout.rows, layout.cols
+    n = len(layout.index)
+    release_free_memory()  # what making the layout freed, in pieces
     timings["surface"] = time.perf_counter() - t0
 
-    t1 = time.perf_counter()
-    colours, angle_w = _sample_photos(model, cams, layout, view_angle=view_angle)
-    seen_any = np.any([w > 0 for w in angle_w], axis=0)
-    timings["sample"] = time.perf_counter() - t1
-
-    t2 = time.perf_counter()
-    names = [c[0] for c in cams]
-    weights = _photo_weights(names, layout, angle_w)
-    n_views, n = len(cams), len(rows)
+    # Exposure: gains from every step-th texel, sampled on their own (each texel's
+    # sample depends on that texel alone).
     reference = names.index("front") if "front" in names else 0
+    gains = np.ones((n_views, 3))
     if gain_compensation and n_views > 1:
+        t1 = time.perf_counter()
         step = max(1, n // 200_000)
+        corners = layout.faces[layout.triangle[::step]]
+        bary = np.ascontiguousarray(layout.bary[::step])
+        subsamples = [sampler(v, corners, bary) for v in cams]
+        timings["sample"] += time.perf_counter() - t1
+        t2 = time.perf_counter()
         gains = _gains(
-            np.stack([c[::step] for c in colours], axis=1),
-            np.stack([w[::step] * (w[::step] > 0.5) for w in angle_w], axis=1),
+            np.stack([s.colour for s in subsamples], axis=1),
+            np.stack([s.weight * (s.weight > 0.5) for s in subsamples], axis=1),
             reference,
         )
-    else:
-        gains = np.ones((n_views, 3))
-    for k in range(n_views):
-        colours[k] *= gains[k].astype(np.float32)
-    timings["weights"] = time.perf_counter() - t2
+        del subsamples, corners, bary
+        timings["weights"] += time.perf_counter() - t2
+    gains32 = [gains[k].astype(np.float32) for k in range(n_views)]
 
-    t3 = time.perf_counter()
-    seen = np.zeros((size, size), bool)
-    seen[rows[seen_any], cols[seen_any]] = True
-    if multiband and n_views > 1:
-        sharp = _two_band(colours, weights, angle_w, rows, cols, size, low_band_texels)
-    else:
-        sharp = np.zeros((n, 3), np.float32)
-        for k in range(n_views):
-            sharp += weights[k][:, None] * colours[k]
+    # Chunks of texels: each photo's samples, the weights, the source, and the blend's
+    # coarse sums (chunks of whole cells) or, without the two bands, the colour itself.
+    two_band = multiband and n_views > 1
+    factor = max(2, low_band_texels // 4)
+    small = size // factor
+    if two_band and small < 1:
+        raise TextureError(
+            f"low_band_texels: {low_band_texels} is too coarse for a {size}x{size} texture"
+        )
+    low = _LowBand.empty(factor, small, n_views) if two_band else None
     linear = np.zeros((size, size, 3), np.float32)
-    linear[rows, cols] = sharp
-    timings["blend"] = time.perf_counter() - t3
+    linear_flat = linear.reshape(-1, 3)
+    seen = np.zeros((size, size), bool)
+    source = np.full((size, size), -1, np.int8)
+    sees_any = [False] * n_views
+    # Per chunk and photo: the texels it weighs (positions in the chunk), their colour
+    # and weight, for the detail band once the low band is known.
+    detail: list[list[tuple[NDArray[np.int32], F32, F32]]] = []
+    chunks = _chunks(layout, factor if two_band else 1)
+    for lo, hi in chunks:
+        t1 = time.perf_counter()
+        corners = layout.faces[layout.triangle[lo:hi]]
+        bary = layout.bary[lo:hi]
+        colours: list[F32] = []
+        angle_w: list[F32] = []
+        for k, v in enumerate(cams):
+            samples = sampler(v, corners, bary)
+            colours.append(samples.colour)
+            angle_w.append(samples.weight)
+            sees_any[k] = sees_any[k] or bool((samples.weight > 0).any())
+        del samples, corners
+        t2 = time.perf_counter()
+        timings["sample"] += t2 - t1
+        weights = _photo_weights(names, layout.region_weights_at(lo, hi), angle_w)
+        for k in range(n_views):
+            colours[k] *= gains32[k]
+        index = layout.index[lo:hi]
+        seen_any = np.any([w > 0 for w in angle_w], axis=0)
+        texels = index[seen_any]
+        seen.reshape(-1)[texels] = True
+        best = np.argmax(np.stack(weights), axis=0).astype(np.int8)
+        source.reshape(-1)[texels] = best[seen_any]
+        del texels, best, seen_any
+        t3 = time.perf_counter()
+        timings["weights"] += t3 - t2
+        if low is not None:
+            low.add(_cells(index, size, factor, small), colours, weights, angle_w)
+            parts = []
+            for colour, weight in zip(colours, weights, strict=True):
+                at = np.flatnonzero(weight != 0).astype(np.int32)
+                parts.append((at, colour[at], weight[at]))
+            detail.append(parts)
+        else:
+            sharp = np.zeros((hi - lo, 3), np.float32)
+            for k in range(n_views):
+                sharp += weights[k][:, None] * colours[k]
+            linear_flat[index] = sharp
+            del sharp
+        del colours, angle_w, weights, index
+        timings["blend"] += time.perf_counter() - t3
+    for k, v in enumerate(cams):
+        if not sees_any[k]:
+            raise TextureError(f"photo {v.name!r}: its camera sees nothing of the head")
+    del cams
+    release_free_memory()  # the photos
+
+    if low is not None:
+        # Two-band blending: detail with the sharp weights, and the low frequencies
+        # (variations wider than about low_band_texels) with the weights low-passed
+        # alike, so seams in exposure and shading spread over a wide band while detail
+        # stays sharp: Σ_k w_k (c_k − low_k) + Σ_k w̃_k low_k / Σ_k w̃_k.
+        t3 = time.perf_counter()
+        lows, blended = low.blend(2.0)
+        del low
+        for k, ((lo, hi), parts) in enumerate(zip(chunks, detail, strict=True)):
+            index = layout.index[lo:hi]
+            cells = _cells(index, size, factor, small)
+            sharp = blended[cells]
+            for (at, colour, weight), low_k in zip(parts, lows, strict=True):
+                sharp[at] += weight[:, None] * (colour - low_k[cells[at]])
+            linear_flat[index] = sharp
+            parts.clear()
+            if k % 4 == 3:
+                release_free_memory()  # the image fills as the samples go
+        del detail, lows, blended
+        timings["blend"] += time.perf_counter() - t3
+    release_free_memory()  # the samples' memory, before the fill's full-size planes
 
     t4 = time.perf_counter()
-    linear = _push_pull(np.clip(linear, 0.0, 1.0), seen.astype(np.float32))
+    np.clip(linear, 0.0, 1.0, out=linear)
+    linear = _push_pull(linear, seen.astype(np.float32), overwrite=True)
     image = linear_to_srgb8(linear)
-    source = np.full((size, size), -1, np.int8)
-    best = np.argmax(np.stack(weights), axis=0).astype(np.int8)
-    source[rows[seen_any], cols[seen_any]] = best[seen_any]
+    del linear, linear_flat
     timings["fill"] = time.perf_counter() - t4
-
-    iris = None
-    if "front" in names:
-        _, front_view, front_photo = cams[names.index("front")]
-        pupils = [model.landmarks[f"{s}_pupil"] for s in ("right", "left")]
-        iris = _iris_colour(front_photo, front_view, pupils)
     timings["total"] = time.perf_counter() - t0
     return Texture(image, seen, source, tuple(names), gains, iris, timings)

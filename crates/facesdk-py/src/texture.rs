@@ -33,7 +33,7 @@ fn size(n: usize, what: &str) -> PyResult<u32> {
 #[pyo3(signature = (
     positions, normals, corners, barycentric, hidden_spheres, rotation, translation,
     focal_px, width, height, depth, depth_scale, photo, *, grazing_cos, full_cos,
-    view_angle, tolerance
+    view_angle, tolerance, photo_origin = (0, 0), photo_size = None
 ))]
 #[allow(clippy::too_many_arguments)]
 pub(crate) fn sample_texels(
@@ -55,6 +55,8 @@ pub(crate) fn sample_texels(
     full_cos: f32,
     view_angle: bool,
     tolerance: f32,
+    photo_origin: (u32, u32),
+    photo_size: Option<(u32, u32)>,
 ) -> PyResult<TexelSamples> {
     guarded("sample_texels", || {
         let rot = crate::arrays::rotation(&rotation, "rotation", DOMAIN)?;
@@ -88,10 +90,14 @@ pub(crate) fn sample_texels(
             height: size(dshape[0], "depth")?,
             scale: depth_scale,
         };
+        let (crop_w, crop_h) = (size(pshape[1], "photo")?, size(pshape[0], "photo")?);
+        let (full_w, full_h) = photo_size.unwrap_or((crop_w, crop_h));
         let image = facesdk_render::Photo {
             pixels,
-            width: size(pshape[1], "photo")?,
-            height: size(pshape[0], "photo")?,
+            width: crop_w,
+            height: crop_h,
+            origin: [photo_origin.0, photo_origin.1],
+            full_size: [full_w, full_h],
         };
         let options = facesdk_render::SampleOptions {
             grazing_cos,
@@ -105,7 +111,7 @@ pub(crate) fn sample_texels(
             })
             .raise_as(DOMAIN)?;
         let n = out.weight.len();
-        let colour: Vec<f32> = out.colour.iter().flatten().copied().collect();
+        let colour: Vec<f32> = out.colour.into_flattened();
         Ok(TexelSamples {
             colour: Array2::from_shape_vec((n, 3), colour)
                 .map_err(|e| Failure::new(DOMAIN, e))?
@@ -149,7 +155,7 @@ pub(crate) fn blend_two_band<'py>(
             .detach(|| facesdk_render::blend_two_band(&views, cell, size, sigma))
             .raise_as(DOMAIN)?;
         let n = out.len();
-        let flat: Vec<f32> = out.iter().flatten().copied().collect();
+        let flat: Vec<f32> = out.into_flattened();
         Ok(Array2::from_shape_vec((n, 3), flat)
             .map_err(|e| Failure::new(DOMAIN, e))?
             .into_pyarray(py))

@@ -25,15 +25,34 @@ pub struct DepthMap<'a> {
     pub scale: f32,
 }
 
-/// An RGB photo, 8 bits per channel, sRGB, row-major.
+/// An RGB photo, 8 bits per channel, sRGB, row-major: the whole photo, or a crop of it
+/// that holds every pixel the texels read (the rest of the photo need not be in memory).
 #[derive(Debug, Clone, Copy)]
 pub struct Photo<'a> {
     /// Pixel bytes, 3 per pixel.
     pub pixels: &'a [u8],
-    /// Width in pixels.
+    /// Width in pixels (of the crop).
     pub width: u32,
-    /// Height in pixels.
+    /// Height in pixels (of the crop).
     pub height: u32,
+    /// The crop's top-left pixel in the whole photo ([0, 0] for the whole photo).
+    pub origin: [u32; 2],
+    /// The whole photo's width and height: its scale to the camera's image, and where
+    /// bilinear reads are clamped.
+    pub full_size: [u32; 2],
+}
+
+impl<'a> Photo<'a> {
+    /// A whole photo.
+    pub fn whole(pixels: &'a [u8], width: u32, height: u32) -> Self {
+        Photo {
+            pixels,
+            width,
+            height,
+            origin: [0, 0],
+            full_size: [width, height],
+        }
+    }
 }
 
 /// How [`sample_texels`] weighs and tests each texel.
@@ -79,10 +98,13 @@ fn smoothstep(x: f32, lo: f32, hi: f32) -> f32 {
     t * t * (3.0 - 2.0 * t)
 }
 
-/// Bilinear sample at pixel position (x, y) (pixel centres at half-integers), linear
-/// light, edge pixels repeated.
+/// Bilinear sample at pixel position (x, y) of the whole photo (pixel centres at
+/// half-integers), linear light, the whole photo's edge pixels repeated; read from the
+/// crop that `photo` holds (a read outside it takes the crop's nearest pixel).
 fn bilinear(photo: &Photo<'_>, table: &[f32; 256], x: f32, y: f32) -> [f32; 3] {
-    let (w, h) = (photo.width as i64, photo.height as i64);
+    let (w, h) = (i64::from(photo.full_size[0]), i64::from(photo.full_size[1]));
+    let (ox, oy) = (i64::from(photo.origin[0]), i64::from(photo.origin[1]));
+    let (cw, ch) = (i64::from(photo.width), i64::from(photo.height));
     let fx = x - 0.5;
     let fy = y - 0.5;
     let x0 = fx.floor();
@@ -91,9 +113,9 @@ fn bilinear(photo: &Photo<'_>, table: &[f32; 256], x: f32, y: f32) -> [f32; 3] {
     let (x0, y0) = (x0 as i64, y0 as i64);
     let mut out = [0.0f32; 3];
     for (dy, wy) in [(0, 1.0 - ty), (1, ty)] {
-        let yy = (y0 + dy).clamp(0, h - 1) as usize;
+        let yy = ((y0 + dy).clamp(0, h - 1) - oy).clamp(0, ch - 1) as usize;
         for (dx, wx) in [(0, 1.0 - tx), (1, tx)] {
-            let xx = (x0 + dx).clamp(0, w - 1) as usize;
+            let xx = ((x0 + dx).clamp(0, w - 1) - ox).clamp(0, cw - 1) as usize;
             let at = (yy * photo.width as usize + xx) * 3;
             let wgt = wx * wy;
             for (c, o) in out.iter_mut().enumerate() {
@@ -150,10 +172,19 @@ pub fn sample_texels(
     facesdk_mesh::check_triangles(texels.corners, texels.positions.len())?;
     check_image("depth map", depth.depth.len(), depth.width, depth.height, 1)?;
     check_image("photo", photo.pixels.len(), photo.width, photo.height, 3)?;
+    let [full_w, full_h] = photo.full_size;
+    if photo.origin[0].saturating_add(photo.width) > full_w
+        || photo.origin[1].saturating_add(photo.height) > full_h
+    {
+        return Err(RenderError::BadSettings(format!(
+            "photo: a {}x{} crop at {:?} does not fit in the {full_w}x{full_h} photo",
+            photo.width, photo.height, photo.origin
+        )));
+    }
     let table = colour::decode_table();
     let centre = -(camera.rotation.transpose() * camera.translation);
     let (cw, ch) = (camera.width as f32, camera.height as f32);
-    let (sx, sy) = (photo.width as f32 / cw, photo.height as f32 / ch);
+    let (sx, sy) = (full_w as f32 / cw, full_h as f32 / ch);
     let footprint = 2.0 / (camera.focal_px * depth.scale);
     let spheres: Vec<(Vec3, f32)> = texels
         .hidden_spheres
@@ -255,11 +286,7 @@ mod tests {
             scale: 0.2,
         };
         let pixels = vec![188u8; 20 * 20 * 3];
-        let photo = Photo {
-            pixels: &pixels,
-            width: 20,
-            height: 20,
-        };
+        let photo = Photo::whole(&pixels, 20, 20);
         let options = SampleOptions {
             grazing_cos: 0.1,
             full_cos: 0.5,
@@ -292,6 +319,75 @@ mod tests {
     }
 
     #[test]
+    fn a_crop_that_holds_the_texels_reads_like_the_whole_photo() {
+        // A grid of texels over a triangle facing the camera, and a photo of varied
+        // pixels: the crop around what they read gives the same colours, bit for bit.
+        let positions = [[-0.5, -0.5, 1.0], [0.4, -0.5, 1.0], [0.0, 0.3, 1.0]];
+        let normals = [[0.0, 0.0, -1.0]; 3];
+        let mut barycentric = Vec::new();
+        for i in 0..20 {
+            for j in 0..(20 - i) {
+                barycentric.push([i as f32 / 21.0, j as f32 / 21.0]);
+            }
+        }
+        let corners = vec![[0u32, 1, 2]; barycentric.len()];
+        let texels = Texels {
+            positions: &positions,
+            normals: &normals,
+            corners: &corners,
+            barycentric: &barycentric,
+            hidden_spheres: &[],
+        };
+        let camera = Camera {
+            rotation: Mat3::IDENTITY,
+            translation: Vec3::ZERO,
+            focal_px: 100.0,
+            width: 200,
+            height: 200,
+        };
+        let far = vec![f32::INFINITY; 40 * 40];
+        let depth = DepthMap {
+            depth: &far,
+            width: 40,
+            height: 40,
+            scale: 0.2,
+        };
+        let (w, h) = (300u32, 300u32);
+        let pixels: Vec<u8> = (0..w * h * 3).map(|i| (i * 7 % 251) as u8).collect();
+        let options = SampleOptions {
+            grazing_cos: 0.1,
+            full_cos: 0.5,
+            view_angle: true,
+            tolerance: 1e-3,
+        };
+        let whole = Photo::whole(&pixels, w, h);
+        let want = sample_texels(&texels, &camera, &depth, &whole, &options).unwrap();
+        // The triangle spans u, v in [50, 140] of the 200 px image: 75..210 of the photo.
+        let (x0, y0, cw, ch) = (70u32, 72u32, 150u32, 146u32);
+        let mut crop = Vec::new();
+        for y in y0..y0 + ch {
+            let row = ((y * w + x0) * 3) as usize;
+            crop.extend_from_slice(&pixels[row..row + (cw * 3) as usize]);
+        }
+        let part = Photo {
+            pixels: &crop,
+            width: cw,
+            height: ch,
+            origin: [x0, y0],
+            full_size: [w, h],
+        };
+        let got = sample_texels(&texels, &camera, &depth, &part, &options).unwrap();
+        assert!(want.weight.iter().all(|&x| x > 0.0));
+        assert_eq!(got, want);
+        // A crop that does not fit in the photo is an error.
+        let bad = Photo {
+            origin: [200, 0],
+            ..part
+        };
+        assert!(sample_texels(&texels, &camera, &depth, &bad, &options).is_err());
+    }
+
+    #[test]
     fn bad_sizes_are_errors() {
         let positions = [[0.0, 0.0, 1.0]; 3];
         let texels = Texels {
@@ -316,11 +412,7 @@ mod tests {
             scale: 0.1,
         };
         let px = [0u8; 12];
-        let photo = Photo {
-            pixels: &px,
-            width: 2,
-            height: 2,
-        };
+        let photo = Photo::whole(&px, 2, 2);
         let options = SampleOptions {
             grazing_cos: 0.1,
             full_cos: 0.5,

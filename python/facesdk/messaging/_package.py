@@ -8,6 +8,7 @@ atomically (a temporary folder renamed into place). No global state: a backend m
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import json
 import os
@@ -15,6 +16,7 @@ import re
 import shutil
 import tempfile
 import threading
+from collections import Counter
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
@@ -22,11 +24,14 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from numpy.typing import NDArray
+from PIL import Image
 
+from .._memory import release_free_memory
 from ..errors import FaceSdkError, PackagingError
 from ..expressions.library import Clip, Library, default_library, parse_library
-from .encode import Encoded, encode
-from .frames import Frames, FrameStyle, clip_times_ms, render_clip
+from .encode import Encoded, _visible_box, encode
+from .frames import Frames, FrameStyle, _resized, clip_times_ms, render_clip
 from .rules import PLATFORMS, Rule, rules_for
 
 __all__ = ["MANIFEST_VERSION", "Package", "PackageFile", "package"]
@@ -180,7 +185,9 @@ class Package:
         return out
 
 
-def _model(model: Any) -> Any:
+def _model(model: Any, targets: Sequence[str] | None = None) -> Any:
+    """The model to package: a FaceModel as it is, or one read from a face.glb (with
+    only the morph targets ``targets``, when given: the clips' tracks)."""
     if hasattr(model, "geometry") and hasattr(model, "landmarks"):
         return model
     if isinstance(model, (str, os.PathLike, bytes, bytearray, memoryview)):
@@ -188,7 +195,10 @@ def _model(model: Any) -> Any:
 
         where = f"{os.fspath(model)}" if isinstance(model, (str, os.PathLike)) else "model"
         try:
-            return load_model(bytes(model) if not isinstance(model, (str, os.PathLike)) else model)
+            return load_model(
+                bytes(model) if not isinstance(model, (str, os.PathLike)) else model,
+                targets=targets,
+            )
         except FaceSdkError as exc:
             text = str(exc)
             raise PackagingError(text if text.startswith(where) else f"{where}: {text}") from None
@@ -251,9 +261,14 @@ def _clips(clips: Any, library: Library) -> tuple[list[Clip], Library]:
     return out, library
 
 
+def _tracks(clips: Sequence[Clip]) -> list[str]:
+    """The morph targets the clips play."""
+    return sorted({t for c in clips for t in c.tracks})
+
+
 def _posed(model: Any, clips: list[Clip], library: Library) -> Any:
     """``model`` carrying the morph targets the clips play."""
-    needed = sorted({t for c in clips for t in c.tracks})
+    needed = _tracks(clips)
     have = set(getattr(getattr(model, "morphs", None), "names", ()))
     if set(needed) <= have:
         return model
@@ -399,6 +414,179 @@ def _whatsapp_pack(
     ), None
 
 
+class _Resampled:
+    """A clip's frames at each smaller size its rules ask for, made once per size as
+    :meth:`Frames.at` makes them and dropped once the last rule of that size is
+    encoded.
+
+    They are made from the premultiplied frames, of which only the box that holds
+    every visible pixel is kept (outside it every frame is transparent, which
+    premultiplied is zero), made when the clip is rendered and dropped once every size
+    is made: the full-size frames need not be held for the resampling."""
+
+    def __init__(self, frames: Frames, rules: Sequence[Rule]) -> None:
+        self._left = Counter((r.width, r.height) for r in rules)
+        self._unmade = set(self._left)
+        self._timing = (frames.times_ms, frames.duration_ms, frames.loop)
+        self._size = frames.size
+        self._box = (0, 1, 0, 1)
+        self._pre: NDArray[np.uint8] | None = None
+        if self._left:
+            rgba = frames.rgba
+            self._box = y0, y1, x0, x1 = _visible_box(rgba[..., 3])
+            self._pre = np.empty((len(rgba), y1 - y0, x1 - x0, 4), np.uint8)
+            for k, frame in enumerate(rgba):
+                inner = np.ascontiguousarray(frame[y0:y1, x0:x1])
+                self._pre[k] = np.asarray(Image.fromarray(inner, "RGBA").convert("RGBa"))
+        self._sized: dict[tuple[int, int], Frames] = {}
+        self._lock = threading.Lock()
+        self._size_locks = {key: threading.Lock() for key in self._left}
+
+    def frames(self, rule: Rule) -> Frames:
+        """The clip's frames at ``rule``'s size (as :meth:`Frames.at` gives them)."""
+        key = (rule.width, rule.height)
+        with self._size_locks[key]:
+            hit = self._sized.get(key)
+            if hit is not None:
+                return hit
+            with self._lock:
+                pre = self._pre
+            assert pre is not None
+            w, h = self._size
+            y0, y1, x0, x1 = self._box
+            canvas = np.zeros((h, w, 4), np.uint8)
+            stack = np.empty((len(pre), key[1], key[0], 4), np.uint8)
+            for k, inner in enumerate(pre):
+                canvas[y0:y1, x0:x1] = inner
+                image = Image.frombuffer("RGBa", (w, h), canvas, "raw", "RGBa", 0, 1)
+                stack[k] = _resized(image, key)
+            out = Frames(stack, *self._timing)
+            del pre, stack, canvas
+            with self._lock:
+                self._sized[key] = out
+                self._unmade.discard(key)
+                if not self._unmade:
+                    self._pre = None
+            return out
+
+    def done(self, rule: Rule) -> None:
+        """One rule of this size encoded."""
+        key = (rule.width, rule.height)
+        with self._lock:
+            self._left[key] -= 1
+            if not self._left[key]:
+                self._sized.pop(key, None)
+
+
+def _side_by_side(jobs: Sequence[Callable[[], PackageFile]], threads: int) -> list[PackageFile]:
+    """Each job's result, in order; the jobs taken in turn by up to ``threads``
+    threads, the calling thread one of them (what it frees goes back to the main heap,
+    which gives memory back to the system; a helper thread's heap keeps some for good).
+    After a failure no job is started; the first failure (in order) is raised."""
+    results: list[PackageFile | None] = [None] * len(jobs)
+    errors: list[tuple[int, BaseException]] = []
+    order = iter(range(len(jobs)))
+    lock = threading.Lock()
+
+    def drain() -> None:
+        while True:
+            with lock:
+                k = None if errors else next(order, None)
+            if k is None:
+                return
+            try:
+                results[k] = jobs[k]()
+            except BaseException as exc:  # re-raised below, in the caller's thread
+                with lock:
+                    errors.append((k, exc))
+
+    helpers = min(threads, len(jobs)) - 1
+    if helpers > 0:
+        with ThreadPoolExecutor(helpers) as pool:
+            running = [pool.submit(drain) for _ in range(helpers)]
+            drain()
+            for task in running:
+                task.result()
+    else:
+        drain()
+    if errors:
+        raise min(errors, key=lambda e: e[0])[1]
+    return [r for r in results if r is not None]
+
+
+def _clip_files(
+    face: Any,
+    clip: Clip,
+    todo: Sequence[Rule],
+    lib: Library,
+    size: int,
+    style: FrameStyle,
+    threads: int,
+    stage: Callable[[str], None],
+) -> list[PackageFile]:
+    """The files of one clip, in the order of ``todo``: its frames rendered at
+    ``size`` (none when 0: only GLBs), then every rule encoded, the encoders side by
+    side. What reads the frames at their own size (that size, the stills) runs first;
+    then the frames are premultiplied in place and resampled, one size at a time, for
+    the rest, largest first."""
+    still = 0
+    holder: list[Frames | None] = [None]  # the frames at their own size, while read
+    sized: _Resampled | None = None
+    resized: set[int] = set()
+    if size:
+        stage(f"{clip.name}: rendering")
+        frames, still = _frames_for(face, clip, size, style)
+        holder[0] = frames
+        width, height = frames.size
+        resized = {
+            k
+            for k, r in enumerate(todo)
+            if r.format != "glb"
+            and r.animated
+            and (r.width, r.height) != (width, height)
+            and r.width <= width
+            and r.height <= height
+        }
+        sized = _Resampled(frames, [todo[k] for k in sorted(resized)])
+        del frames
+    readers = [sum(1 for k, r in enumerate(todo) if k not in resized and r.format != "glb")]
+    lock = threading.Lock()
+
+    def make(k: int) -> PackageFile:
+        rule = todo[k]
+        stage(f"{clip.name}: {rule.platform} {rule.role}")
+        if rule.format == "glb":
+            return _glb_file(rule, face, clip, lib)
+        if k in resized:
+            assert sized is not None
+            try:
+                return _file(rule, clip, encode(rule, sized.frames(rule), still=still))
+            finally:
+                sized.done(rule)
+        frames = holder[0]
+        assert frames is not None
+        try:
+            return _file(rule, clip, encode(rule, frames, still=still))
+        finally:
+            del frames
+            with lock:
+                readers[0] -= 1
+                if not readers[0]:
+                    holder[0] = None
+
+    # The encoders release the GIL and run side by side. At their own size the largest
+    # files first keeps the threads busy; resampled, the smallest sizes first, so that
+    # the largest is made last, when the premultiplied frames go.
+    def rank(k: int) -> tuple[int, int]:
+        area = todo[k].width * todo[k].height
+        return (1, area) if k in resized else (0, -area)
+
+    order = sorted(range(len(todo)), key=rank)
+    made = _side_by_side([functools.partial(make, k) for k in order], threads)
+    done = dict(zip(order, made, strict=True))
+    return [done[k] for k in range(len(todo))]
+
+
 def package(
     model: Any,
     clip: Any,
@@ -477,7 +665,8 @@ def package(
         raise PackagingError(f"style: expected a FrameStyle, got {type(style).__name__}")
     lib = library or default_library()
     clips, lib = _clips(clip, lib)
-    face = _posed(_model(model), clips, lib)
+    face = _posed(_model(model, _tracks(clips)), clips, lib)
+    release_free_memory()  # what reading the model freed
 
     pixel_rules = [r for r in rules if r.format != "glb"]
     size = max((max(r.width, r.height) for r in pixel_rules), default=0)
@@ -500,30 +689,11 @@ def package(
         progress(f"[{k}/{steps_total}] {text}")
 
     for c in clips:
-        frames: Frames | None = None
-        still = 0
-        if pixel_rules:
-            stage(f"{c.name}: rendering")
-            frames, still = _frames_for(face, c, size, style)
         todo = [r for r in rules if not (r.role == "tray" and c is not clips[0])]
-
-        def make(
-            rule: Rule, c: Clip = c, frames: Frames | None = frames, still: int = still
-        ) -> PackageFile:
-            stage(f"{c.name}: {rule.platform} {rule.role}")
-            if rule.format == "glb":
-                return _glb_file(rule, face, c, lib)
-            assert frames is not None
-            return _file(rule, c, encode(rule, frames, still=still))
-
-        if threads > 1 and len(todo) > 1:
-            # The encoders release the GIL; the largest files first keeps both busy.
-            order = sorted(range(len(todo)), key=lambda k: -todo[k].width * todo[k].height)
-            with ThreadPoolExecutor(threads) as pool:
-                done = dict(zip(order, pool.map(make, [todo[k] for k in order]), strict=True))
-            files.extend(done[k] for k in range(len(todo)))
-        else:
-            files.extend(make(rule) for rule in todo)
+        files.extend(
+            _clip_files(face, c, todo, lib, size if pixel_rules else 0, style, threads, stage)
+        )
+        release_free_memory()  # the clip's frames and what its encoders freed
     if "whatsapp" in wanted:
         pack, why = _whatsapp_pack(
             files, clips, name=pack_name, publisher=publisher, identifier=identifier

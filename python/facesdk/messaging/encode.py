@@ -529,12 +529,13 @@ def _blended(px: Stack) -> Stack:
 
 
 def _quantized(
-    box: Stack, colours: int, size: tuple[int, int], at: Box
+    make_box: Callable[[], Stack], colours: int, size: tuple[int, int], at: Box
 ) -> tuple[NDArray[np.uint8], NDArray[np.uint8], int]:
-    """One palette of at most ``colours`` RGBA entries for every frame of ``box``
-    (n, bh, bw, 4; C-contiguous, colour 0 wherever alpha is 0), and each pixel's index
-    into it, placed at ``at`` on canvases of ``size`` (h, w) that are transparent
-    elsewhere.
+    """One palette of at most ``colours`` RGBA entries for every frame of the box that
+    ``make_box`` makes (n, bh, bw, 4; C-contiguous, colour 0 wherever alpha is 0), and
+    each pixel's index into it, placed at ``at`` on canvases of ``size`` (h, w) that
+    are transparent elsewhere. (The box is made here, so that it is freed as soon as
+    it is quantized: it is four times the indices' size.)
 
     Pillow's fast octree quantizes all frames at once, so every frame maps into the
     same palette, without dithering (which would defeat both PNG's and GIF's
@@ -543,26 +544,31 @@ def _quantized(
 
     Returns ``(indices (n, h, w) uint8, palette (k, 4) uint8, transparent index)``.
     """
+    box = make_box()
     n, bh, bw = box.shape[:3]
     h, w = size
     clear_px = box[..., 3] == 0
     inside = bool(clear_px.any())
+    first_clear = int(np.argmax(clear_px))
+    del clear_px
     outside = (bh, bw) != (h, w)
-    # An entry is kept free for the canvas outside the box when no transparent pixel
-    # inside gets one from the octree.
+    # An entry is kept free for the canvas outside the box when no transparent
+    # pixel inside gets one from the octree.
     k = colours if inside or not outside else colours - 1
     q = Image.fromarray(box.reshape(n * bh, bw, 4), "RGBA").quantize(
         k, method=Image.Quantize.FASTOCTREE
     )
+    del box
     pal = np.asarray(q.getpalette("RGBA") or (), np.uint8).reshape(-1, 4).copy()
     alpha = pal[:, 3]
     alpha[alpha >= 252] = 255
     alpha[alpha <= 3] = 0
     pal[alpha == 0, :3] = 0
     inner = np.asarray(q).reshape(n, bh, bw)
+    del q
     if inside:
         # Every transparent pixel has the same colour, so the same entry.
-        clear = int(inner.reshape(-1)[int(np.argmax(clear_px))])
+        clear = int(inner.reshape(-1)[first_clear])
     else:
         clear = len(pal)
         pal = np.concatenate([pal, np.zeros((1, 4), np.uint8)])
@@ -594,7 +600,7 @@ def _clip_palette(
         step, indices, pal, clear = hit
         return indices[:: clip.step // step], pal, clear
     h, w = clip.rgba.shape[1:3]
-    indices, pal, clear = _quantized(prepare(clip), colours, (h, w), clip.box)
+    indices, pal, clear = _quantized(lambda: prepare(clip), colours, (h, w), clip.box)
     if hit is None or clip.step < hit[0]:
         clip.palettes[kind, colours] = (clip.step, indices, pal, clear)
     return indices, pal, clear
@@ -603,7 +609,9 @@ def _clip_palette(
 def _palette_image(rgba: Stack, colours: int) -> Image.Image:
     """``rgba`` (h, w, 4) as a palette image of at most ``colours`` RGBA entries."""
     h, w = rgba.shape[:2]
-    idx, pal, _ = _quantized(_palette_box(rgba[None], (0, h, 0, w)), colours, (h, w), (0, h, 0, w))
+    idx, pal, _ = _quantized(
+        lambda: _palette_box(rgba[None], (0, h, 0, w)), colours, (h, w), (0, h, 0, w)
+    )
     image = Image.fromarray(idx[0], "P")
     image.putpalette(pal.tobytes(), "RGBA")
     return image
@@ -831,7 +839,8 @@ def _gif_box(clip: _Clip) -> Stack:
     y0, y1, x0, x1 = clip.box
     inner = clip.rgba[:, y0:y1, x0:x1]
     keep = inner[..., 3] >= _GIF_ALPHA_THRESHOLD
-    words = np.where(keep, _words(inner) | _word(0, 0, 0, 255), np.uint32(0))
+    words = _words(inner) | _word(0, 0, 0, 255)
+    words[~keep] = 0
     box = words[..., None].view(np.uint8)
     edge = np.nonzero(keep & (inner[..., 3] < 255))
     box[edge[0], edge[1], edge[2], :3] = _blended(inner[edge])
