@@ -16,14 +16,11 @@ pack of ``joy`` for WhatsApp and Telegram: what a backend does for a new user.
 
 from __future__ import annotations
 
-import copy
-import json
 import resource
 import time
 from pathlib import Path
 from typing import Any
 
-import cv2
 import pytest
 
 from facesdk import batch
@@ -36,16 +33,7 @@ PLATFORMS = ["whatsapp", "telegram", "imessage", "signal", "discord", "gif", "gl
 def _person(folder: Path, size: tuple[int, int]) -> Path:
     from facesdk.sample import photographed_subject
 
-    folder.mkdir(parents=True, exist_ok=True)
-    sample = photographed_subject(7, image_size=size)
-    doc = copy.deepcopy(sample.subject.marks)
-    for img in doc["images"]:
-        name = f"{img['view']}.jpg"
-        bgr = cv2.cvtColor(sample.photos[img["view"]], cv2.COLOR_RGB2BGR)
-        cv2.imwrite(str(folder / name), bgr, [cv2.IMWRITE_JPEG_QUALITY, 92])
-        img["file"] = name
-    (folder / "marks.json").write_text(json.dumps(doc))
-    return folder / "marks.json"
+    return photographed_subject(7, image_size=size).write_photos(folder)
 
 
 @pytest.fixture(scope="module")

@@ -10,7 +10,6 @@ of a job.
 from __future__ import annotations
 
 import contextlib
-import copy
 import hashlib
 import json
 import os
@@ -23,7 +22,6 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
-import cv2
 import pytest
 
 from facesdk import batch
@@ -40,15 +38,7 @@ def person(tmp_path_factory: pytest.TempPathFactory) -> Path:
     from facesdk.sample import photographed_subject
 
     folder = tmp_path_factory.mktemp("person")
-    sample = photographed_subject(5, image_size=PHOTO_SIZE)
-    doc = copy.deepcopy(sample.subject.marks)
-    for img in doc["images"]:
-        name = f"{img['view']}.jpg"
-        bgr = cv2.cvtColor(sample.photos[img["view"]], cv2.COLOR_RGB2BGR)
-        cv2.imwrite(str(folder / name), bgr, [cv2.IMWRITE_JPEG_QUALITY, 92])
-        img["file"] = name
-    (folder / "marks.json").write_text(json.dumps(doc))
-    return folder / "marks.json"
+    return photographed_subject(5, image_size=PHOTO_SIZE).write_photos(folder)
 
 
 @pytest.fixture(scope="module")
@@ -374,7 +364,7 @@ def test_missing_and_truncated_photos(tmp_path: Path, person: Path, face: Path) 
     doc = json.loads(person.read_text())
     for name, damage in (("missing", "gone"), ("truncated", "cut")):
         folder = tmp_path / name
-        folder.mkdir()
+        (folder / "photos").mkdir(parents=True)
         for img in doc["images"]:
             data = (person.parent / img["file"]).read_bytes()
             if img["view"] == "left":

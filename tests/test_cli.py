@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import copy
 import io
 import json
 import os
@@ -287,16 +286,8 @@ def test_build_without_photos_and_with_some(tmp_path: Path, marks_doc: dict[str,
     assert (tmp_path / "plain" / "face.glb").is_file()
     assert not (tmp_path / "plain" / "texture.png").exists()
 
-    sample = photographed_subject(5)
-    doc = copy.deepcopy(sample.subject.marks)
-    for img in doc["images"]:
-        if img["view"] in ("front", "right", "left"):
-            name = f"{img['view']}.png"
-            cv2.imwrite(
-                str(tmp_path / name), cv2.cvtColor(sample.photos[img["view"]], cv2.COLOR_RGB2BGR)
-            )
-            img["file"] = name
-    marks.write_text(json.dumps(doc))
+    photographed_subject(5).write_photos(tmp_path, views=("front", "right", "left"))
+    doc = json.loads(marks.read_text())
     out = run("build", marks, "-o", tmp_path / "some", "--texture-size", "256")
     assert out.returncode == 0, out.stderr
     assert "from 3 photos" in out.stdout

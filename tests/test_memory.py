@@ -19,7 +19,6 @@ from pathlib import Path
 
 import pytest
 
-from facesdk._io import encode_image, write_bytes_atomic, write_json_atomic
 from facesdk.sample import photographed_subject
 
 pytestmark = [
@@ -72,14 +71,7 @@ def _peak_mb(body: str) -> float:
 def sample(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """The demo's sample subject: its photos as JPEG and its marks.json."""
     folder = tmp_path_factory.mktemp("sample")
-    shot = photographed_subject(7)
-    doc = dict(shot.subject.marks)
-    doc["images"] = [dict(img) for img in doc["images"]]
-    for img in doc["images"]:
-        data = encode_image(shot.photos[img["view"]], "jpeg", quality=93)
-        write_bytes_atomic(folder / "photos" / f"{img['view']}.jpg", data)
-        img["file"] = f"photos/{img['view']}.jpg"
-    write_json_atomic(folder / "marks.json", doc)
+    photographed_subject(7).write_photos(folder)
     return folder
 
 

@@ -400,6 +400,16 @@ def _expressions_option(parser: argparse.ArgumentParser) -> None:
     )
 
 
+def _workers_option(parser: argparse.ArgumentParser, help: str) -> None:
+    parser.add_argument(
+        "--workers",
+        type=_number_type("a whole number", int, _check_workers),
+        default=None,
+        metavar="N",
+        help=help,
+    )
+
+
 def _glb_details(source: Path | bytes) -> str:
     """A GLB's size and the morph-target memory a real-time viewer gives it."""
     from .animated import morph_texture_bytes
@@ -881,13 +891,7 @@ def build_parser() -> argparse.ArgumentParser:
     pk.add_argument("--pack-name", default="My face", help="sticker pack name (WhatsApp)")
     pk.add_argument("--publisher", default="facesdk", help="sticker pack publisher (WhatsApp)")
     pk.add_argument("--batch", type=Path, metavar="JOBS.jsonl", help="a JSON Lines file of jobs")
-    pk.add_argument(
-        "--workers",
-        type=_number_type("a whole number", int, _check_workers),
-        default=None,
-        metavar="N",
-        help="processes for --batch (default: one per core)",
-    )
+    _workers_option(pk, "processes for --batch (default: one per core)")
     _expressions_option(pk)
     pk.set_defaults(run=_cmd_pack)
 
@@ -912,12 +916,8 @@ def build_parser() -> argparse.ArgumentParser:
         help="local: a process pool here (default); ray: Ray tasks (pip install "
         "'facesdk[ray]'); serial: one job after another in this process",
     )
-    bt.add_argument(
-        "--workers",
-        type=_number_type("a whole number", int, _check_workers),
-        default=None,
-        metavar="N",
-        help="processes (local), or CPUs of the Ray instance it starts (default: one per core)",
+    _workers_option(
+        bt, "processes (local), or CPUs of the Ray instance it starts (default: one per core)"
     )
     bt.add_argument(
         "--retries",

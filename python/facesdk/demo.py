@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ._io import check_writable, encode_image, write_bytes_atomic, write_json_atomic
+from ._io import check_writable, write_json_atomic
 from .errors import FaceSdkError
 from .marks import load_marks
 from .overlay import write_overlays
@@ -86,14 +86,8 @@ def run_demo(
         raise FaceSdkError(f"seed: expected a whole number from 0 up, got {seed!r}")
     check_writable(folder, folder=True)
     sample = photographed_subject(seed, noise_px=noise_px)
-    doc = dict(sample.subject.marks)
-    doc["images"] = [dict(img) for img in doc["images"]]
-    photos = []
-    for img in doc["images"]:
-        data = encode_image(sample.photos[img["view"]], "jpeg", quality=93)
-        photos.append(write_bytes_atomic(folder / "photos" / f"{img['view']}.jpg", data))
-        img["file"] = f"photos/{img['view']}.jpg"
-    marks_path = write_json_atomic(folder / "marks.json", doc)
+    marks_path = sample.write_photos(folder)
+    photos = [folder / "photos" / f"{img['view']}.jpg" for img in sample.subject.marks["images"]]
     write_json_atomic(
         folder / "truth.json",
         {

@@ -11,12 +11,16 @@ and the texture tests start from, with the true texture to compare against.
 
 from __future__ import annotations
 
+import os
+from collections.abc import Iterable
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 from numpy.typing import NDArray
 
 from ._colour import linear_to_srgb8, srgb8_to_linear
+from ._io import encode_image, write_bytes_atomic, write_json_atomic
 from .adapt import adapt
 from .head import generic_head
 from .model import FaceModel
@@ -69,6 +73,31 @@ class PhotographedSubject:
     iris: NDArray[np.float64]
     photos: dict[str, NDArray[np.uint8]]
     exposure: dict[str, NDArray[np.float64]]
+
+    def write_photos(
+        self,
+        folder: str | os.PathLike[str],
+        *,
+        views: Iterable[str] | None = None,
+        quality: int = 93,
+    ) -> Path:
+        """Write the photos as ``folder/photos/VIEW.jpg`` and a ``folder/marks.json``
+        that names them, as a person would hand them to ``facesdk build``; return the
+        marks file's path.
+
+        ``views`` keeps only those photos (the marks of the others stay, without a
+        file); ``quality`` is the JPEG quality.
+        """
+        root = Path(folder)
+        keep = set(self.photos if views is None else views)
+        doc = dict(self.subject.marks)
+        doc["images"] = [dict(img) for img in doc["images"]]
+        for img in doc["images"]:
+            if img["view"] in keep:
+                data = encode_image(self.photos[img["view"]], "jpeg", quality=quality)
+                write_bytes_atomic(root / "photos" / f"{img['view']}.jpg", data)
+                img["file"] = f"photos/{img['view']}.jpg"
+        return write_json_atomic(root / "marks.json", doc)
 
 
 def _gauss(d2: F32, sigma: float) -> F32:

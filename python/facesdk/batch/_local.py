@@ -19,7 +19,7 @@ from typing import Any
 
 from ._jobs import Job
 from ._store import Store
-from ._work import JobResult, OnStart, Started, commit_here, failed, run_job
+from ._work import Feed, JobResult, OnStart, Started, commit_here, failed, run_job
 
 
 def _serve(conn: Connection, threads: int) -> None:
@@ -65,8 +65,7 @@ def run_local(
     commit = store.shared
     pool: list[_Worker] = []
     waiting: collections.deque[tuple[Job, int]] = collections.deque()
-    source = iter(jobs)
-    exhausted = False
+    feed = Feed(jobs)
 
     def spawn() -> _Worker:
         parent, child = context.Pipe()
@@ -76,16 +75,10 @@ def run_local(
         return _Worker(process, parent)
 
     def fill() -> Iterator[JobResult]:
-        nonlocal exhausted
         busy = sum(w.job is not None for w in pool)
-        while not exhausted and len(waiting) + busy < 2 * workers:
-            item = next(source, None)
-            if item is None:
-                exhausted = True
-            elif isinstance(item, JobResult):
-                yield item
-            else:
-                waiting.append((item, 1))
+        yield from feed.take(
+            lambda: len(waiting) + busy < 2 * workers, lambda job: waiting.append((job, 1))
+        )
 
     def dispatch() -> None:
         for w in pool:

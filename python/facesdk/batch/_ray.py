@@ -23,7 +23,7 @@ from typing import Any
 from ..errors import BatchError
 from ._jobs import Job
 from ._store import Store
-from ._work import JobResult, commit_here, failed, finish, start
+from ._work import Feed, JobResult, commit_here, failed, finish, start
 
 
 def _ray() -> Any:
@@ -77,18 +77,14 @@ def run_ray(
         second = ray.remote(**options)(finish)
         commit = store.shared
         flying: dict[Any, Job] = {}
-        source = iter(jobs)
-        exhausted = False
+        feed = Feed(jobs)
+
+        def launch(job: Job) -> None:
+            half = first.remote(job, store.url, 1)
+            flying[second.remote(job, store.url, half, 1, commit=commit)] = job
+
         while True:
-            while not exhausted and len(flying) < 2 * cpus:
-                item = next(source, None)
-                if item is None:
-                    exhausted = True
-                elif isinstance(item, JobResult):
-                    yield item
-                else:
-                    half = first.remote(item, store.url, 1)
-                    flying[second.remote(item, store.url, half, 1, commit=commit)] = item
+            yield from feed.take(lambda: len(flying) < 2 * cpus, launch)
             if not flying:
                 break
             done, _ = ray.wait(list(flying), num_returns=1)

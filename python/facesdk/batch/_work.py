@@ -16,7 +16,7 @@ import resource
 import sys
 import tempfile
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -25,7 +25,7 @@ from ..errors import BatchError, FaceSdkError
 from ._jobs import Job, is_url
 from ._store import Store
 
-__all__ = ["JobResult", "Started", "finish", "run_job", "start"]
+__all__ = ["Feed", "JobResult", "Started", "finish", "run_job", "start"]
 
 
 @dataclass(frozen=True)
@@ -386,3 +386,25 @@ def commit_here(store: Store, job: Job, result: JobResult, files: dict[str, byte
 
 
 OnStart = Callable[[Started], None]
+
+
+class Feed:
+    """A stream of jobs (a :class:`JobResult` in it is a line that was refused), read
+    only as far as an engine has room: this is the back-pressure that keeps a jobs file
+    of a million lines out of memory."""
+
+    def __init__(self, jobs: Iterable[Job | JobResult]) -> None:
+        self._source = iter(jobs)
+        self.exhausted = False
+
+    def take(self, room: Callable[[], bool], accept: Callable[[Job], None]) -> Iterator[JobResult]:
+        """While ``room()`` holds, pass the next job to ``accept``; yield the refused
+        lines met on the way, in order."""
+        while not self.exhausted and room():
+            item = next(self._source, None)
+            if item is None:
+                self.exhausted = True
+            elif isinstance(item, JobResult):
+                yield item
+            else:
+                accept(item)
