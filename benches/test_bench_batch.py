@@ -11,11 +11,14 @@ pack of ``joy`` for WhatsApp and Telegram: what a backend does for a new user.
 - one user's cost: a build with six clips for every platform, in a fresh worker:
   wall and CPU seconds, the worker's peak memory, the bytes written; then a build alone
   and a pack alone, each in a fresh worker, with their peaks against the goals (a
-  build under 600 MB, a pack job under 300 MB), for the photos at 3 MP and at 12 MP.
+  build under 600 MB, a pack job under 300 MB), for the photos at 3 MP and at 12 MP:
+  each as the default pool runs it (one worker per core, a core's threads each) and
+  with every core's threads in the one worker.
 """
 
 from __future__ import annotations
 
+import os
 import resource
 import time
 from pathlib import Path
@@ -84,10 +87,12 @@ def test_batch_throughput(person: Path, tmp_path: Path) -> None:
     assert rates["local, 2 workers"] > rates["local, 1 worker"]
 
 
-def _fresh(job: dict, out: Path) -> tuple[batch.JobResult, float]:
-    """The job in a fresh worker process: its result and the CPU seconds it used."""
+def _fresh(job: dict, out: Path, workers: int = 1) -> tuple[batch.JobResult, float]:
+    """The job in a fresh worker process of a pool of ``workers`` (each worker's native
+    threads and encoders get its share of the cores): its result and the CPU seconds it
+    used."""
     before = resource.getrusage(resource.RUSAGE_CHILDREN)
-    [r] = list(batch.run([job], out, workers=1))
+    [r] = list(batch.run([job], out, workers=workers))
     after = resource.getrusage(resource.RUSAGE_CHILDREN)
     assert r.status == "ok", r.error
     cpu = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
@@ -103,19 +108,36 @@ def test_one_users_cost_and_peak_memory(person: Path, tmp_path: Path) -> None:
     )
     print("  stages: " + ", ".join(f"{k} {v:.2f} s" for k, v in r.stages.items()))
     twelve = _person(tmp_path / "12mp", (3024, 4032))
+    # Memory is what caps the workers per machine, so each job is measured as the
+    # default pool runs it (one worker per core, each with one core's threads), and with
+    # the whole machine's threads too.
+    cores = os.cpu_count() or 1
     peaks = {}
     for label, marks in (("3 MP", person), ("12 MP", twelve)):
-        b, cpu = _fresh({"id": "b", "build": {"marks": str(marks)}}, tmp_path / f"b{label}")
-        peaks[f"build, {label} photos"] = (b.peak_rss_mb, b.seconds, cpu, 600)
+        for workers in (cores, 1):
+            b, cpu = _fresh(
+                {"id": "b", "build": {"marks": str(marks)}},
+                tmp_path / f"b{label}{workers}",
+                workers,
+            )
+            name = f"build, {label} photos, {cores // workers} thr"
+            peaks[name] = (b.peak_rss_mb, b.seconds, cpu, 600)
     model = tmp_path / "user" / "user" / "face.glb"
-    p, cpu = _fresh(
-        {"id": "p", "pack": {"model": str(model), "all": True, "platforms": PLATFORMS}},
-        tmp_path / "p",
-    )
-    peaks["pack, six clips, all platforms"] = (p.peak_rss_mb, p.seconds, cpu, 300)
-    print("peak memory of one job in a fresh worker (goal):")
+    for workers in (cores, 1):
+        p, cpu = _fresh(
+            {"id": "p", "pack": {"model": str(model), "all": True, "platforms": PLATFORMS}},
+            tmp_path / f"p{workers}",
+            workers,
+        )
+        peaks[f"pack, 6 clips x 7 platf., {cores // workers} thr"] = (
+            p.peak_rss_mb,
+            p.seconds,
+            cpu,
+            300,
+        )
+    print(f"peak memory of one job in a fresh worker (goal), {cores} cores:")
     for name, (peak, wall, cpu, goal) in peaks.items():
         print(
-            f"  {name:32s} {peak:6.0f} MB ({goal} MB: {peak / goal:.2f}x)  "
+            f"  {name:36s} {peak:6.0f} MB ({goal} MB: {peak / goal:.2f}x)  "
             f"{wall:5.1f} s wall, {cpu:5.1f} CPU s"
         )

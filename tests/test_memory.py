@@ -5,8 +5,9 @@ every platform, from that build's face.glb.
 Each child reports its own peak resident size, ``VmHWM`` of ``/proc/self/status`` (what
 ``/usr/bin/time -v`` calls "Maximum resident set size"; ``getrusage`` would not do in a
 child of this large process, whose size it inherits through ``fork``). Two worker
-threads in both (the renderer's pool, the outlines' and the encoders' threads), so the
-figure does not grow with the machine. ``make test-slow``: about 30 s.
+threads in the build (the renderer's pool, the outlines' threads), so the figure does
+not grow with the machine; the pack with one encoder thread and with two. ``make
+test-slow``: about 50 s.
 """
 
 from __future__ import annotations
@@ -26,10 +27,12 @@ pytestmark = [
     pytest.mark.skipif(not Path("/proc/self/status").is_file(), reason="needs Linux's /proc"),
 ]
 
-#: The limits, in MB: a build was 1,440 before the work on memory (about 430 since),
-#: the pack of two clips 560 (about 340 since; of all six about 380, from 620).
+#: The limits, in MB: a build was 1,440 before the work on memory (about 420 since),
+#: the pack of two clips with two encoder threads 560 (about 320 since; of all six
+#: about 330, from 620), with one thread (a worker of the default pool on a 2-core
+#: machine) about 260 (six clips: 270).
 BUILD_MB = 600
-PACK_MB = 400
+PACK_MB = {1: 300, 2: 400}
 
 _CHILD = """
 import sys
@@ -47,8 +50,9 @@ assert code in (0, None), code
 _PACK = """
 from facesdk.messaging import package
 files = package({glb!r}, ["joy", "sadness"], "whatsapp,telegram,imessage,signal,discord,gif,glb",
-                threads=2)
+                threads={threads})
 files.write({out!r})
+assert "cv2" not in sys.modules, "packing loaded OpenCV"
 """
 
 
@@ -89,11 +93,13 @@ def test_a_build_stays_under_its_memory_limit(built: tuple[Path, float]) -> None
     assert peak < BUILD_MB
 
 
-def test_a_pack_stays_under_its_memory_limit(built: tuple[Path, float]) -> None:
+@pytest.mark.parametrize("threads", [1, 2])
+def test_a_pack_stays_under_its_memory_limit(built: tuple[Path, float], threads: int) -> None:
+    """Without OpenCV, which a pack has no use for (40 MB of a worker)."""
     out, _ = built
-    pack = out.parent / "pack"
-    peak = _peak_mb(_PACK.format(glb=str(out / "face.glb"), out=str(pack)))
+    pack = out.parent / f"pack{threads}"
+    peak = _peak_mb(_PACK.format(glb=str(out / "face.glb"), out=str(pack), threads=threads))
     manifest = json.loads((pack / "manifest.json").read_text())
     assert manifest["clips"] and (pack / "gif").is_dir()
-    print(f"\npack: peak {peak:.0f} MB")
-    assert peak < PACK_MB
+    print(f"\npack, encoder threads {threads}: peak {peak:.0f} MB")
+    assert peak < PACK_MB[threads]

@@ -68,23 +68,33 @@ _MOUTH_PARTS = ["mouth_teeth_upper", "mouth_teeth_lower", "mouth_cavity", "mouth
 
 
 def _encode_texture(image: NDArray[np.uint8], fmt: str, size: int, quality: int) -> bytes:
-    """The texture at ``size`` texels (area-averaged down, never up) as file bytes."""
-    import cv2  # noqa: PLC0415
+    """The texture at ``size`` texels (area-averaged down, never up) as file bytes.
 
-    if image.shape[0] != size:
-        interpolation = cv2.INTER_AREA if image.shape[0] > size else cv2.INTER_LINEAR
-        image = np.asarray(cv2.resize(image, (size, size), interpolation=interpolation))
+    Pillow resizes and encodes JPEG and WebP (the same libjpeg-turbo bytes as OpenCV's
+    encoder), so writing a clip's GLB never loads OpenCV."""
+    from PIL import Image  # noqa: PLC0415
+
+    rgb = np.ascontiguousarray(image[..., :3])
+    if rgb.shape[0] != size:
+        picture = Image.fromarray(rgb)
+        factor, rest = divmod(rgb.shape[0], size)
+        if factor > 1 and not rest and rgb.shape[1] % factor == 0:
+            picture = picture.reduce(factor)  # the mean of each factor x factor block
+        else:
+            shrink = rgb.shape[0] > size
+            filt = Image.Resampling.BOX if shrink else Image.Resampling.BILINEAR
+            picture = picture.resize((size, size), filt)
+        rgb = np.asarray(picture)
+    if fmt == "png":
+        from ._io import encode_image  # noqa: PLC0415
+
+        return encode_image(rgb, "png")
+    buf = io.BytesIO()
     if fmt == "webp":
-        from PIL import Image  # noqa: PLC0415
-
-        buf = io.BytesIO()
-        Image.fromarray(np.ascontiguousarray(image[..., :3])).save(
-            buf, format="WEBP", quality=quality, method=4
-        )
-        return buf.getvalue()
-    from ._io import encode_image  # noqa: PLC0415
-
-    return encode_image(np.ascontiguousarray(image[..., :3]), fmt, quality=quality)
+        Image.fromarray(rgb).save(buf, format="WEBP", quality=quality, method=4)
+    else:
+        Image.fromarray(rgb).save(buf, format="JPEG", quality=quality)
+    return buf.getvalue()
 
 
 def _clip_animation(name: str, clip: Any, names: Sequence[str]) -> GltfAnimation:
@@ -999,7 +1009,9 @@ def _model_from(gltf: Any, where: str, wanted: set[str] | None = None) -> Any:
 
 
 def _image(gltf: Any, r: _Reader, texture_index: int, where: str) -> NDArray[np.uint8]:
-    import cv2  # noqa: PLC0415
+    """The texture's pixels (RGB), decoded by Pillow: a job that only packs clips then
+    never loads OpenCV (40 MB of a worker's memory)."""
+    from PIL import Image, UnidentifiedImageError  # noqa: PLC0415
 
     tex = gltf.textures[texture_index]
     source = tex.source
@@ -1008,14 +1020,11 @@ def _image(gltf: Any, r: _Reader, texture_index: int, where: str) -> NDArray[np.
     img = gltf.images[source]
     view = gltf.bufferViews[img.bufferView]
     raw = bytes(r.blob[(view.byteOffset or 0) : (view.byteOffset or 0) + view.byteLength])
-    if img.mimeType == "image/webp":
-        from PIL import Image  # noqa: PLC0415
-
-        return np.asarray(Image.open(io.BytesIO(raw)).convert("RGB"), np.uint8)
-    decoded = cv2.imdecode(np.frombuffer(raw, np.uint8), cv2.IMREAD_COLOR)
-    if decoded is None:
-        raise ExportError(f"{where}: the texture image cannot be decoded")
-    return np.asarray(cv2.cvtColor(decoded, cv2.COLOR_BGR2RGB), np.uint8)
+    try:
+        with Image.open(io.BytesIO(raw)) as image:
+            return np.asarray(image.convert("RGB"), np.uint8)
+    except (UnidentifiedImageError, OSError, ValueError, SyntaxError):
+        raise ExportError(f"{where}: the texture image cannot be decoded") from None
 
 
 def clip_glb(

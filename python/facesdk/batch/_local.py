@@ -19,16 +19,23 @@ from typing import Any
 
 from ._jobs import Job
 from ._store import Store
-from ._work import Feed, JobResult, OnStart, Started, commit_here, failed, run_job
+from ._work import (
+    Feed,
+    JobResult,
+    OnStart,
+    Started,
+    commit_here,
+    failed,
+    opencv_threads,
+    run_job,
+)
 
 
 def _serve(conn: Connection, threads: int) -> None:
     """A worker: its native thread pools get this process's share of the cores (set
     before the first native call), then it runs the jobs it is sent until told to stop."""
     os.environ["RAYON_NUM_THREADS"] = str(threads)
-    import cv2  # noqa: PLC0415
-
-    cv2.setNumThreads(threads)
+    opencv_threads(threads)
     while True:
         try:
             message = conn.recv()

@@ -71,7 +71,13 @@ def run_ray(
     try:
         cpus = int(ray.cluster_resources().get("CPU", 1)) or 1
         # One CPU per task, and the task's native thread pools sized to match.
-        env = {"env_vars": {"RAYON_NUM_THREADS": "1", "OMP_NUM_THREADS": "1"}}
+        env = {
+            "env_vars": {
+                "RAYON_NUM_THREADS": "1",
+                "OMP_NUM_THREADS": "1",
+                "OPENCV_FOR_THREADS_NUM": "1",
+            }
+        }
         options = {"num_cpus": 1, "max_retries": retries, "runtime_env": env}
         first = ray.remote(**options)(start)
         second = ray.remote(**options)(finish)

@@ -300,15 +300,22 @@ def _pack(job: Job, built: dict[str, bytes] | None, threads: int | None) -> dict
     return files
 
 
+def opencv_threads(threads: int) -> None:
+    """OpenCV's thread pool sized to ``threads``: set now where OpenCV is loaded, else
+    when it loads (a job that only packs never loads it)."""
+    os.environ["OPENCV_FOR_THREADS_NUM"] = str(threads)
+    cv2 = sys.modules.get("cv2")
+    if cv2 is not None:
+        cv2.setNumThreads(threads)
+
+
 def start(job: Job, out: str, threads: int | None = None) -> Half:
     """The first half: stop at once when the job is done already (verified), else
     build when the job has a build section."""
     t0 = time.perf_counter()
     reset_peak()
     if threads is not None:
-        import cv2  # noqa: PLC0415
-
-        cv2.setNumThreads(threads)
+        opencv_threads(threads)
     stages: dict[str, float] = {}
     try:
         store = Store(out)

@@ -421,8 +421,9 @@ class _Resampled:
 
     They are made from the premultiplied frames, of which only the box that holds
     every visible pixel is kept (outside it every frame is transparent, which
-    premultiplied is zero), made when the clip is rendered and dropped once every size
-    is made: the full-size frames need not be held for the resampling."""
+    premultiplied is zero), made when the first size is asked for (the encoders at the
+    frames' own size run first: they need not share the memory with them) and dropped
+    once every size is made: from then on the full-size frames need not be held."""
 
     def __init__(self, frames: Frames, rules: Sequence[Rule]) -> None:
         self._left = Counter((r.width, r.height) for r in rules)
@@ -430,14 +431,8 @@ class _Resampled:
         self._timing = (frames.times_ms, frames.duration_ms, frames.loop)
         self._size = frames.size
         self._box = (0, 1, 0, 1)
+        self._frames: Frames | None = frames if self._left else None
         self._pre: NDArray[np.uint8] | None = None
-        if self._left:
-            rgba = frames.rgba
-            self._box = y0, y1, x0, x1 = _visible_box(rgba[..., 3])
-            self._pre = np.empty((len(rgba), y1 - y0, x1 - x0, 4), np.uint8)
-            for k, frame in enumerate(rgba):
-                inner = np.ascontiguousarray(frame[y0:y1, x0:x1])
-                self._pre[k] = np.asarray(Image.fromarray(inner, "RGBA").convert("RGBa"))
         self._sized: dict[tuple[int, int], Frames] = {}
         self._lock = threading.Lock()
         self._size_locks = {key: threading.Lock() for key in self._left}
@@ -450,6 +445,8 @@ class _Resampled:
             if hit is not None:
                 return hit
             with self._lock:
+                if self._pre is None:
+                    self._premultiply()
                 pre = self._pre
             assert pre is not None
             w, h = self._size
@@ -468,6 +465,16 @@ class _Resampled:
                 if not self._unmade:
                     self._pre = None
             return out
+
+    def _premultiply(self) -> None:
+        assert self._frames is not None
+        rgba = self._frames.rgba
+        self._box = y0, y1, x0, x1 = _visible_box(rgba[..., 3])
+        pre = np.empty((len(rgba), y1 - y0, x1 - x0, 4), np.uint8)
+        for k, frame in enumerate(rgba):
+            inner = np.ascontiguousarray(frame[y0:y1, x0:x1])
+            pre[k] = np.asarray(Image.fromarray(inner, "RGBA").convert("RGBa"))
+        self._pre, self._frames = pre, None
 
     def done(self, rule: Rule) -> None:
         """One rule of this size encoded."""
