@@ -450,3 +450,20 @@ def test_cli_batch(tmp_path: Path, face: Path) -> None:
     assert r.returncode == 0 and json.loads(r.stdout)["status"] == "skipped", r.stderr
     r = subprocess.run([*cmd, "--engine", "spark"], check=False, capture_output=True, text=True)
     assert r.returncode == 2 and "spark" in r.stderr and "Traceback" not in r.stderr
+    # Through Ray: the same lines, and on stderr only facesdk's summary, not Ray's log.
+    out = [*cmd[:-1], str(tmp_path / "ray"), "--engine", "ray", "--workers", "1"]
+    r = subprocess.run(out, check=False, capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0 and json.loads(r.stdout)["status"] == "ok", r.stderr
+    said = r.stderr.strip().splitlines()
+    assert len(said) == 1 and said[0].startswith("facesdk batch: 1 job in"), r.stderr
+
+
+def test_ray_keeps_its_log_off_the_callers_stderr(
+    tmp_path: Path, face: Path, capfd: pytest.CaptureFixture[str]
+) -> None:
+    """Starting a local Ray instance prints nothing of Ray's between the results."""
+    job = {"id": "r", "pack": {"model": str(face), "clip": "joy", "platforms": "gif"}}
+    [r] = list(batch.run([job], tmp_path / "out", engine="ray", workers=1))
+    assert r.status == "ok", r.error
+    err = capfd.readouterr().err
+    assert "Ray instance" not in err and " INFO " not in err, err

@@ -487,7 +487,8 @@ def _run_batch(
     done = sum(counts.values())
     seconds = time.perf_counter() - t0
     print(
-        f"facesdk batch: {done} jobs in {seconds:.1f} s ({done / max(seconds, 1e-9):.2f} jobs/s): "
+        f"facesdk batch: {done} job{'' if done == 1 else 's'} in {seconds:.1f} s "
+        f"({done / max(seconds, 1e-9):.2f} jobs/s): "
         f"{counts['ok']} done, {counts['skipped']} done before, {counts['failed']} failed; "
         f"outputs in {out}",
         file=sys.stderr,
