@@ -197,6 +197,14 @@ def test_demo_runs_the_sample_subject(tmp_path: Path) -> None:
     )
     error_mm = float(out.stdout.split("known head: ")[1].split(" mm")[0])
     assert error_mm < 1.5
+    # The likeness figures against the known head (facesdk.likeness; 0.17 mm, 0.994,
+    # 35.9 dB, +6.8 dB when written).
+    shape, pixels = [line for line in out.stdout.splitlines() if "likeness: " in line]
+    assert float(shape.split("face surface ")[1].split(" mm")[0]) < 0.5
+    assert float(shape.split("skull above the brows ")[1].split(" mm")[0]) < 1.0
+    assert float(shape.split("IoU ")[1].split(" ")[0]) > 0.98
+    assert float(pixels.split("eyes: ")[1].split(" dB")[0]) > 33.0
+    assert float(pixels.split("(")[1].split(" dB")[0]) > 3.0
     rec = json.loads((demo / "reconstruction.json").read_text())
     truth = json.loads((demo / "truth.json").read_text())
     assert np.isfinite(rec["rms_px"]) and len(truth["cameras"]) == 5

@@ -11,6 +11,7 @@ alone, and without seams at the region borders. Nothing from the scan is stored.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from types import SimpleNamespace
 
 import cv2
 import numpy as np
@@ -356,59 +357,26 @@ def test_no_seam_at_region_borders(
     assert set(REGIONS) >= {"front", "forehead", "chin"}
 
 
-def _above_chin(
-    vertices: NDArray[np.float64], faces: NDArray[np.int64], up: NDArray[np.float64], chin: float
-) -> NDArray[np.int64]:
-    """The triangles of a mesh above the chin's height: the head above the neck."""
-    out: NDArray[np.int64] = faces[(vertices[faces] @ up > chin).all(axis=1)]
-    return out
-
-
 def test_the_outlines_shape_the_head(
     job: Job, views: dict[str, tuple[object, facesdk.Rendering]]
 ) -> None:
-    """The model against the scan: the face surface, the skull above the brows, and the
-    outline of the head above the neck, shaped by the 14 points alone and with the
-    photos' outlines (what facesdk build does)."""
-    from facesdk import silhouette
-    from facesdk.reconstruction import head_frame
+    """The model against the scan (facesdk.likeness): the face surface, the skull above
+    the brows, and the outline of the head above the neck, shaped by the 14 points
+    alone and with the photos' outlines (what facesdk build does)."""
+    from facesdk.likeness import likeness
 
     sub = job.subject
-    scan_v = job.s * sub.scan.vertices @ job.rot.T + job.t  # in the model's frame
-    tree = cKDTree(scan_module.surface_samples(scan_v, sub.scan.faces, n=6))
-    axes = head_frame(job.rec.points)
-    chin = silhouette.chin_height_of(job.rec.points, axes)
-    lm = {n: job.rec.points[i] for i, n in enumerate(facesdk.LANDMARKS)}
-    origin = (lm["right_pupil"] + lm["left_pupil"]) / 2
-    brow = ((lm["right_eyebrow_inner"] + lm["left_eyebrow_inner"]) / 2 - origin) @ axes[1]
-    lip = (lm["lip_center"] - origin) @ axes[1]
-    ears = np.mean([(lm[n] - origin) @ axes[2] for n in lm if "_ear_" in n])
-    scan_head = _above_chin(scan_v, sub.scan.faces, axes[1], chin)
-    cams = [views[name][0] for name in ("front", "forehead", "chin", "right", "left")]
-    cams += [views[name][0] for name in ("yaw-40", "yaw-20", "yaw+20", "yaw+40")]
+    scan = SimpleNamespace(
+        geometry=SimpleNamespace(vertices=sub.scan.vertices, faces=sub.scan.faces),
+        landmarks=dict(zip(facesdk.LANDMARKS, sub.scan.landmarks, strict=True)),
+        texture=None,
+    )
+    names = ("front", "forehead", "chin", "right", "left", "yaw-40", "yaw-20", "yaw+20", "yaw+40")
+    cams = [(name, views[name][0]) for name in names]
 
     def measure(model: facesdk.FaceModel) -> tuple[float, float, float, float, float]:
-        v = np.asarray(model.geometry.vertices, np.float64)
-        local = (v - origin) @ axes.T
-        d = tree.query(v)[0] * 1000
-        face = (
-            (local[:, 2] > ears + 0.03) & (local[:, 1] < brow + 0.045) & (local[:, 1] > lip - 0.045)
-        )
-        skull = local[:, 1] > brow + 0.01
-        head = _above_chin(v, np.asarray(model.geometry.faces, np.int64), axes[1], chin)
-        ious = []
-        for cam in cams:
-            small = silhouette._Cam(cam, 0.5)
-            ours = silhouette._render(v, head, small).triangle >= 0
-            truth = silhouette._render(scan_v, scan_head, small).triangle >= 0
-            ious.append(np.count_nonzero(ours & truth) / np.count_nonzero(ours | truth))
-        return (
-            float(np.median(d[face])),
-            float(np.percentile(d[face], 90)),
-            float(np.median(d[skull])),
-            float(np.percentile(d[skull], 90)),
-            float(np.median(ious)),
-        )
+        m = likeness(model, scan, cams)
+        return (m.face_mm, m.face_p90_mm, m.skull_mm, m.skull_p90_mm, m.outline_iou)
 
     before = measure(job.points_only)
     after = measure(job.model)

@@ -326,6 +326,9 @@ def _cmd_demo(args: argparse.Namespace) -> int:
     _print_outlines(result.build.model)
     print(f"  {result.out_dir / 'overlays'}: {len(result.overlays)} overlay pictures")
     print(f"  3-D error against the known head: {result.error_mm:.2f} mm RMS over 14 points")
+    if result.likeness is not None:
+        for line in result.likeness.lines():
+            print(f"  likeness: {line}")
     return EXIT_OK
 
 

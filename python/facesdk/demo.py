@@ -18,12 +18,13 @@ import numpy as np
 
 from ._io import check_writable, write_json_atomic
 from .errors import FaceSdkError
+from .likeness import Likeness, likeness, views_around
 from .marks import load_marks
 from .overlay import write_overlays
 from .pipeline import BuildResult, build
 from .reconstruct import Reconstruction
 from .sample import PhotographedSubject, photographed_subject
-from .texture import check_texture_size
+from .texture import build_texture, check_texture_size
 
 __all__ = ["DemoResult", "run_demo"]
 
@@ -39,6 +40,7 @@ class DemoResult:
     build: BuildResult
     sample: PhotographedSubject
     error_mm: float
+    likeness: Likeness | None = None
 
     @property
     def reconstruction(self) -> Reconstruction:
@@ -107,4 +109,27 @@ def run_demo(
     result = build(subject, folder, texture_size=texture_size)
     overlays = write_overlays(subject, result.reconstruction, folder / "overlays", max_size=1600)
     error = _aligned_error(result.reconstruction.points, sample.subject.points) * 1000.0
-    return DemoResult(folder, marks_path, photos, overlays, result, sample, error)
+    return DemoResult(
+        folder, marks_path, photos, overlays, result, sample, error, _likeness(result, sample)
+    )
+
+
+def _likeness(result: BuildResult, sample: PhotographedSubject) -> Likeness:
+    """The built model against the sample's known head, from the five photos' cameras
+    and four views between them, beside the model textured from the front photo alone."""
+    rec = result.reconstruction
+    model = result.model
+    front = [v for v in rec.views if v.view == "front"]
+    size = model.texture.image.shape[0] if model.texture is not None else 1024
+    alone = build_texture(model, front, {"front": sample.photos["front"]}, size=size)
+    yaws = (-40.0, -20.0, 20.0, 40.0)
+    cameras: list[tuple[str, object]] = [(v.view, v) for v in rec.views]
+    between = views_around(front[0], model, yaws)
+    cameras += [(f"yaw {y:+.0f}", c) for y, c in zip(yaws, between, strict=True)]
+    return likeness(
+        model,
+        sample.model,
+        cameras,
+        baseline=model.with_texture(alone),
+        truth_render=lambda cam, wh: sample.photographed(cam, size=wh),
+    )

@@ -15,6 +15,7 @@ import os
 from collections.abc import Iterable
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -65,6 +66,9 @@ class PhotographedSubject:
         RGB photos by view name.
     exposure : dict of str to (3,) float
         Each photo's exposure and white-balance gain (linear light).
+    lit : bool
+        Whether the photos were taken in the room light (else in the skin's own
+        colours).
     """
 
     subject: SyntheticSubject
@@ -73,6 +77,19 @@ class PhotographedSubject:
     iris: NDArray[np.float64]
     photos: dict[str, NDArray[np.uint8]]
     exposure: dict[str, NDArray[np.float64]]
+    lit: bool = True
+
+    def photographed(
+        self, camera: Camera, *, size: tuple[int, int] | None = None, exposure: str = "front"
+    ) -> Any:
+        """The true head as a photo taken from ``camera`` (of the subject's frame) would
+        show it, in the photos' light at the exposure of the photo ``exposure``, on a
+        transparent background: what a model textured from the photos should render."""
+        out = _shot(_look(self.model, self.texture, self.iris), camera, lit=self.lit, size=size)
+        gain = np.asarray(self.exposure[exposure], np.float32)
+        lin = np.clip(srgb8_to_linear(out.rgba[..., :3]) * gain, 0, 1)
+        out.rgba[..., :3] = linear_to_srgb8(lin)
+        return out
 
     def write_photos(
         self,
@@ -233,23 +250,13 @@ def photographed_subject(
     texture = linear_to_srgb8(skin)
     # The true head as the photos show it: skin with the true texture, eyes with the
     # true iris colour, the (closed) mouth.
-    look = LoadedFace(
-        truth.geometry,
-        truth.eyes,
-        SkinTexture(texture, iris.astype(np.float64)),
-        mouth=truth.mouth,
-    )
+    look = _look(truth, texture, iris)
     photos: dict[str, NDArray[np.uint8]] = {}
     exposure: dict[str, NDArray[np.float64]] = {}
-    # A room light fixed to the head: above and in front, a little to the left (the
-    # renderer takes the direction the light travels, in the camera frame).
-    key = -np.array([0.25, 0.6, 1.0])
-    key /= np.linalg.norm(key)
     background = np.array([0.55, 0.58, 0.62]) * rng.uniform(0.6, 1.1)
     for cam in subject.cameras:
         view = Camera(cam.rotation, cam.translation, cam.focal_px, cam.width, cam.height)
-        light = ([float(c) for c in cam.rotation @ key], 0.35 if lit else 0.0)
-        out = render(look, view, ambient=0.75 if lit else 1.0, lights=[light], specular=0.0)
+        out = _shot(look, view, lit=lit)
         alpha = out.rgba[..., 3].astype(np.float32) / 255.0
         gain = rng.normal(1.0, exposure_spread) * rng.normal(1.0, exposure_spread / 3, 3)
         gain = np.clip(gain, 0.6, 1.5)
@@ -259,4 +266,28 @@ def photographed_subject(
         lin = lin * alpha[..., None] + bg * (1 - alpha[..., None])
         photos[cam.view] = linear_to_srgb8(lin)
     model = truth
-    return PhotographedSubject(subject, model, texture, iris.astype(np.float64), photos, exposure)
+    return PhotographedSubject(
+        subject, model, texture, iris.astype(np.float64), photos, exposure, lit
+    )
+
+
+#: The room light fixed to the head the photos are taken in: above and in front, a
+#: little to the left (the direction the light travels, in the head's frame).
+_KEY = -np.array([0.25, 0.6, 1.0]) / np.linalg.norm([0.25, 0.6, 1.0])
+
+
+def _look(truth: FaceModel, texture: NDArray[np.uint8], iris: NDArray[np.floating]) -> LoadedFace:
+    """The true head as the photos show it: skin with the true texture, eyes with the
+    true iris colour, the (closed) mouth."""
+    return LoadedFace(
+        truth.geometry,
+        truth.eyes,
+        SkinTexture(texture, np.asarray(iris, np.float64)),
+        mouth=truth.mouth,
+    )
+
+
+def _shot(look: LoadedFace, view: Camera, *, lit: bool, size: tuple[int, int] | None = None) -> Any:
+    """``look`` rendered from ``view`` in the photos' light (before exposure)."""
+    light = ([float(c) for c in view.rotation @ _KEY], 0.35 if lit else 0.0)
+    return render(look, view, size=size, ambient=0.75 if lit else 1.0, lights=[light], specular=0.0)
