@@ -197,8 +197,8 @@ def test_demo_runs_the_sample_subject(tmp_path: Path) -> None:
     )
     error_mm = float(out.stdout.split("known head: ")[1].split(" mm")[0])
     assert error_mm < 1.5
-    # The likeness figures against the known head (facesdk.likeness; 0.17 mm, 0.994,
-    # 35.9 dB, +6.8 dB when written).
+    # The likeness figures against the known head (facesdk.likeness; 0.2 mm, 0.994,
+    # 36 dB, +7 dB when written).
     shape, pixels = [line for line in out.stdout.splitlines() if "likeness: " in line]
     assert float(shape.split("face surface ")[1].split(" mm")[0]) < 0.5
     assert float(shape.split("skull above the brows ")[1].split(" mm")[0]) < 1.0

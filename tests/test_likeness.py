@@ -74,3 +74,20 @@ def test_views_around_turn_about_the_head(sample: PhotographedSubject) -> None:
         for c in cams[1:]
     ]
     assert depth[0] * depth[1] < 0 and min(abs(d) for d in depth) > 0.03
+
+
+def test_the_nearest_sample_is_exact() -> None:
+    """The grid search against a brute-force search, for points near a surface and far
+    from it (beyond every grid's reach)."""
+    from facesdk.likeness import _nearest_sample
+
+    rng = np.random.default_rng(3)
+    samples = rng.normal(0, 0.02, (20000, 3))
+    samples[:, 2] *= 0.1  # a thin slab, as a surface's samples are
+    points = np.concatenate(
+        [samples[:300] + rng.normal(0, 0.004, (300, 3)), rng.normal(0, 0.1, (40, 3))]
+    )
+    best, which = _nearest_sample(points, samples)
+    d = np.linalg.norm(points[:, None] - samples[None], axis=2)
+    assert np.allclose(best, d.min(axis=1), rtol=0, atol=1e-12)
+    assert np.allclose(d[np.arange(len(points)), which], best, rtol=0, atol=1e-12)

@@ -8,7 +8,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-__all__ = ["fit_sphere", "join"]
+__all__ = ["fit_sphere", "join", "similarity"]
 
 
 def join(
@@ -39,3 +39,17 @@ def fit_sphere(points: NDArray[np.float64]) -> tuple[NDArray[np.float64], float]
     sol = np.linalg.lstsq(a, np.sum(p**2, axis=1), rcond=None)[0]
     centre: NDArray[np.float64] = sol[:3]
     return centre, float(np.sqrt(max(sol[3] + centre @ centre, 0.0)))
+
+
+def similarity(
+    src: NDArray[np.float64], dst: NDArray[np.float64]
+) -> tuple[float, NDArray[np.float64], NDArray[np.float64]]:
+    """``s, R, t`` with ``s R src + t`` closest to ``dst`` in least squares (Umeyama's
+    similarity: a scale, a rotation, a shift) for corresponding points (n, 3)."""
+    ms, md = src.mean(axis=0), dst.mean(axis=0)
+    a, b = src - ms, dst - md
+    u, sv, vt = np.linalg.svd(b.T @ a)
+    d = np.diag([1.0, 1.0, float(np.sign(np.linalg.det(u @ vt)))])
+    rot = u @ d @ vt
+    s = float(np.trace(np.diag(sv) @ d) / max(float(np.sum(a**2)), 1e-12))
+    return s, rot, md - s * rot @ ms

@@ -17,11 +17,12 @@ model's landmarks in the head's frame (:func:`facesdk.reconstruction.head_frame`
   silhouette's edge (PSNR in dB).
 
 Distances are from each node of the model to the nearest point of the truth's surface
-(sampled at about 1 mm).
+(the nearest of points sampled about 2 mm apart, then the plane of its triangle).
 """
 
 from __future__ import annotations
 
+import itertools
 import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
@@ -30,6 +31,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from ._mesh import similarity
 from .landmarks import LANDMARKS
 from .reconstruction import head_frame
 from .render import Camera, render
@@ -38,8 +40,9 @@ __all__ = ["Likeness", "likeness", "views_around"]
 
 Array = NDArray[np.float64]
 
-#: Spacing of the points sampled on the truth's surface (metres).
-SAMPLE_SPACING_M = 1.0e-3
+#: Spacing of the points sampled on the truth's surface (metres); the distance is
+#: then taken to the plane of the nearest sample's triangle.
+SAMPLE_SPACING_M = 2.0e-3
 
 
 @dataclass(frozen=True)
@@ -97,36 +100,90 @@ def _points(model: Any) -> Array:
     return np.array([model.landmarks[n] for n in LANDMARKS], np.float64)
 
 
-def _similarity(src: Array, dst: Array) -> tuple[float, Array, Array]:
-    """``s, R, t`` with ``s R src + t`` closest to ``dst`` (Umeyama)."""
-    ms, md = src.mean(axis=0), dst.mean(axis=0)
-    a, b = src - ms, dst - md
-    u, sv, vt = np.linalg.svd(b.T @ a)
-    d = np.diag([1.0, 1.0, float(np.sign(np.linalg.det(u @ vt)))])
-    rot = u @ d @ vt
-    s = float(np.trace(np.diag(sv) @ d) / np.sum(a**2))
-    return s, rot, md - s * rot @ ms
-
-
-def _surface_samples(vertices: Array, faces: NDArray[np.int64], spacing: float) -> Array:
-    """Points on every triangle, on a barycentric grid no coarser than ``spacing``."""
+def _surface_samples(
+    vertices: Array, faces: NDArray[np.int64], spacing: float
+) -> tuple[Array, NDArray[np.int64]]:
+    """Points on every triangle, on a barycentric grid no coarser than ``spacing``
+    (along the longest edges but a tenth), and the triangle of each."""
     edges = np.linalg.norm(vertices[faces] - vertices[np.roll(faces, 1, axis=1)], axis=2)
     steps = max(1, math.ceil(float(np.percentile(edges, 90)) / spacing))
     ij = [(i, j) for i in range(steps + 1) for j in range(steps + 1 - i)]
     bary = np.array([(1 - (i + j) / steps, i / steps, j / steps) for i, j in ij])
     out: Array = np.einsum("kc,mcd->mkd", bary, vertices[faces]).reshape(-1, 3)
-    return out
+    return out, np.repeat(np.arange(len(faces)), len(bary))
 
 
-def _nearest_distance(points: Array, samples: Array) -> Array:
-    """Distance from each of ``points`` to the nearest of ``samples`` (a k-d tree)."""
-    import cv2  # noqa: PLC0415
+def _nearest_sample(points: Array, samples: Array) -> tuple[Array, NDArray[np.int64]]:
+    """The distance from each of ``points`` to the nearest of ``samples``, and which it
+    is: exact, through grids of cells (a point whose nearest sample in the 27 cells
+    around it lies within one cell is done; the others are searched again with cells
+    twice as large, up to 48 mm, and the rest one by one)."""
+    best = np.full(len(points), np.inf)
+    which = np.zeros(len(points), np.int64)
+    todo = np.arange(len(points))
+    for cell in (0.003, 0.006, 0.012, 0.024, 0.048):
+        if not len(todo):
+            break
+        keys = np.floor(samples / cell).astype(np.int64)
+        low = keys.min(axis=0) - 1
+        span = keys.max(axis=0) - low + 2
+        code = ((keys[:, 0] - low[0]) * span[1] + (keys[:, 1] - low[1])) * span[2] + (
+            keys[:, 2] - low[2]
+        )
+        order = np.argsort(code, kind="stable")
+        sorted_code = code[order]
+        q = np.floor(points[todo] / cell).astype(np.int64) - low
+        for chunk in range(0, len(todo), 1024):
+            rows = np.arange(chunk, min(chunk + 1024, len(todo)))
+            for dx, dy, dz in itertools.product((-1, 0, 1), repeat=3):
+                c = q[rows] + (dx, dy, dz)
+                inside = ((c >= 0) & (c < span)).all(axis=1)
+                cc = ((c[:, 0] * span[1] + c[:, 1]) * span[2] + c[:, 2])[inside]
+                start = np.searchsorted(sorted_code, cc, "left")
+                stop = np.searchsorted(sorted_code, cc, "right")
+                count = stop - start
+                if not count.sum():
+                    continue
+                owner = np.repeat(rows[inside], count)
+                at = order[
+                    np.repeat(start - np.cumsum(count) + count, count) + np.arange(count.sum())
+                ]
+                d = np.linalg.norm(samples[at] - points[todo[owner]], axis=1)
+                near = best[todo[rows]]
+                np.minimum.at(near, owner - chunk, d)
+                hit = d == near[owner - chunk]
+                which[todo[owner[hit]]] = at[hit]
+                best[todo[rows]] = near
+        todo = todo[best[todo] > cell]
+    for k in todo:
+        d = np.linalg.norm(samples - points[k], axis=1)
+        which[k] = int(np.argmin(d))
+        best[k] = float(d[which[k]])
+    return best, which
 
-    index = cv2.flann_Index(  # type: ignore[attr-defined]
-        samples.astype(np.float32), {"algorithm": 1, "trees": 4}
-    )
-    _, d2 = index.knnSearch(points.astype(np.float32), 1, params={"checks": 128})
-    out: Array = np.sqrt(np.asarray(d2, np.float64)[:, 0])
+
+def _surface_distance(points: Array, vertices: Array, faces: NDArray[np.int64]) -> Array:
+    """The distance from each of ``points`` to the surface: to the nearest point sampled
+    on it (:data:`SAMPLE_SPACING_M`), or to the plane of that sample's triangle where
+    the point's foot on it falls inside the triangle (the nearest point on it)."""
+    samples, tri = _surface_samples(vertices, faces, SAMPLE_SPACING_M)
+    best, which = _nearest_sample(points, samples)
+    corners = vertices[faces[tri[which]]]  # (n, 3, 3)
+    a, b, c = corners[:, 0], corners[:, 1], corners[:, 2]
+    n = np.cross(b - a, c - a)
+    area2 = np.linalg.norm(n, axis=1)
+    ok = area2 > 1e-18
+    n[ok] /= area2[ok, None]
+    h = np.einsum("kd,kd->k", points - a, n)
+    foot = points - h[:, None] * n
+    # Barycentric coordinates of the foot: inside when all are from 0 to 1.
+    w = [
+        np.einsum("kd,kd->k", np.cross(c - b, foot - b), n),
+        np.einsum("kd,kd->k", np.cross(a - c, foot - c), n),
+        np.einsum("kd,kd->k", np.cross(b - a, foot - a), n),
+    ]
+    inside = ok & (w[0] >= 0) & (w[1] >= 0) & (w[2] >= 0)
+    out: Array = np.where(inside, np.minimum(best, np.abs(h)), best)
     return out
 
 
@@ -176,23 +233,47 @@ def _above(vertices: Array, faces: NDArray[np.int64], up: Array, height: float) 
     return faces[(vertices[faces] @ up > height).all(axis=1)].astype(np.uint32)
 
 
-def _face_box(points: Array, p: Array) -> NDArray[np.bool_]:
-    """Which of the points ``p`` (model frame) lie in the face region."""
-    axes = head_frame(points)
-    index = {n: i for i, n in enumerate(LANDMARKS)}
-    origin = 0.5 * (points[index["right_pupil"]] + points[index["left_pupil"]])
-    brow = (
-        0.5 * (points[index["right_eyebrow_inner"]] + points[index["left_eyebrow_inner"]]) - origin
-    ) @ axes[1]
-    lip = (points[index["lip_center"]] - origin) @ axes[1]
-    ears = float(
-        np.mean([(points[i] - origin) @ axes[2] for n, i in index.items() if "_ear_" in n])
-    )
-    local = (p - origin) @ axes.T
-    out: NDArray[np.bool_] = (
-        (local[:, 2] > ears + 0.03) & (local[:, 1] < brow + 0.045) & (local[:, 1] > lip - 0.045)
-    )
-    return out
+@dataclass(frozen=True)
+class _Frame:
+    """The head's axes (rows), the pupils' midpoint, and the heights (along the up
+    axis, from that midpoint) of the inner brows and the lip centre, and the ears'
+    mean depth (along the axis out of the face)."""
+
+    axes: Array
+    origin: Array
+    brow: float
+    lip: float
+    ears: float
+
+    @classmethod
+    def of(cls, points: Array) -> _Frame:
+        axes = head_frame(points)
+        at = {n: points[i] for i, n in enumerate(LANDMARKS)}
+        origin = 0.5 * (at["right_pupil"] + at["left_pupil"])
+        brow = 0.5 * (at["right_eyebrow_inner"] + at["left_eyebrow_inner"]) - origin
+        ears = np.mean([(p - origin) @ axes[2] for n, p in at.items() if "_ear_" in n])
+        return cls(
+            axes,
+            origin,
+            float(brow @ axes[1]),
+            float((at["lip_center"] - origin) @ axes[1]),
+            float(ears),
+        )
+
+    def face(self, p: Array) -> NDArray[np.bool_]:
+        """Which of the points ``p`` lie in the face region."""
+        local = (p - self.origin) @ self.axes.T
+        out: NDArray[np.bool_] = (
+            (local[:, 2] > self.ears + 0.03)
+            & (local[:, 1] < self.brow + 0.045)
+            & (local[:, 1] > self.lip - 0.045)
+        )
+        return out
+
+    def skull(self, p: Array) -> NDArray[np.bool_]:
+        """Which of the points ``p`` lie more than 1 cm above the inner brows."""
+        out: NDArray[np.bool_] = (p - self.origin) @ self.axes[1] > self.brow + 0.01
+        return out
 
 
 def _psnr(a: NDArray[np.uint8], b: NDArray[np.uint8]) -> float:
@@ -226,23 +307,18 @@ def likeness(
     from . import silhouette  # noqa: PLC0415
 
     points = _points(model)
-    s, rot, t = _similarity(_points(truth), points)
+    s, rot, t = similarity(_points(truth), points)
     tv = s * np.asarray(truth.geometry.vertices, np.float64) @ rot.T + t
     tf = np.asarray(truth.geometry.faces, np.int64)
     mv = np.asarray(model.geometry.vertices, np.float64)
     mf = np.asarray(model.geometry.faces, np.int64)
-    axes = head_frame(points)
-    index = {n: i for i, n in enumerate(LANDMARKS)}
-    origin = 0.5 * (points[index["right_pupil"]] + points[index["left_pupil"]])
-    brow = (
-        0.5 * (points[index["right_eyebrow_inner"]] + points[index["left_eyebrow_inner"]]) - origin
-    ) @ axes[1]
-    d = _nearest_distance(mv, _surface_samples(tv, tf, SAMPLE_SPACING_M)) * 1000.0
-    face = _face_box(points, mv)
-    skull = (mv - origin) @ axes[1] > brow + 0.01
-    chin = silhouette.chin_height_of(points, axes)
-    ours_head = _above(mv, mf, axes[1], chin)
-    truth_head = _above(tv, tf, axes[1], chin)
+    frame = _Frame.of(points)
+    d = _surface_distance(mv, tv, tf) * 1000.0
+    face = frame.face(mv)
+    skull = frame.skull(mv)
+    chin = silhouette.chin_height_of(points, frame.axes)
+    ours_head = _above(mv, mf, frame.axes[1], chin)
+    truth_head = _above(tv, tf, frame.axes[1], chin)
     ious = []
     psnr: dict[str, float] = {}
     base: dict[str, float] = {}
@@ -262,7 +338,7 @@ def likeness(
         b12 = seen.barycentric[rows, cols].astype(np.float64)
         bary = np.concatenate([1.0 - b12.sum(axis=1, keepdims=True), b12], axis=1)
         p = np.einsum("kc,kcd->kd", bary, tv[tf[seen.triangle[rows, cols]]])
-        inside = _face_box(points, p)
+        inside = frame.face(p)
         holes = np.zeros(seen.triangle.shape, np.uint8)
         holes[rows[inside], cols[inside]] = 1
         # The eye openings are holes in the skin: closed, so the eyes count.

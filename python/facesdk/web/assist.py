@@ -25,6 +25,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from .._mesh import similarity
 from ..anthropometry import mean_head_points
 from ..errors import FaceSdkError
 from ..landmarks import LANDMARK_INDEX, LANDMARKS
@@ -227,17 +228,6 @@ def _triangulate(rays: list[tuple[Array, Array]]) -> Array:
     return out
 
 
-def _similarity(src: Array, dst: Array) -> tuple[float, Array, Array]:
-    """s, R, t with dst ≈ s R src + t (Umeyama)."""
-    ms, md = src.mean(axis=0), dst.mean(axis=0)
-    a, b = src - ms, dst - md
-    u, sv, vt = np.linalg.svd(b.T @ a)
-    d = np.diag([1.0, 1.0, float(np.sign(np.linalg.det(u @ vt)))])
-    R = u @ d @ vt
-    s = float(np.trace(np.diag(sv) @ d) / max(np.sum(a**2), 1e-12))
-    return s, R, md - s * R @ ms
-
-
 def _rough(subject: Subject) -> dict[str, Any]:
     obs = subject.observations()
     marked = ~np.isnan(obs[..., 0])
@@ -282,7 +272,7 @@ def _rough(subject: Subject) -> dict[str, Any]:
         known = ~np.isnan(tri[:, 0])
         if known.sum() < 4:
             break
-        s, R_, t_ = _similarity(points[known], tri[known])
+        s, R_, t_ = similarity(points[known], tri[known])
         points = np.asarray(np.where(known[:, None], tri, s * points @ R_.T + t_), np.float64)
     residuals: dict[str, dict[str, float]] = {}
     for f, (R, t, focal) in poses.items():
