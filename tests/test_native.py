@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from facesdk import _core
-from facesdk.errors import AdaptationError, ReconstructionError, RenderError, TextureError
+from facesdk.errors import AdaptationError, ReconstructionError, RenderError
 
 
 def test_control_normals_of_an_octahedron() -> None:
@@ -66,8 +66,6 @@ def test_kernels_reject_bad_arrays_with_their_domain_s_error() -> None:
         _core.render_mesh(eye, np.array([[0, 1, 5]], np.uint32), eye, [0, 0, 1], 100.0, 8, 8)
     with pytest.raises(RenderError, match="image size"):
         _core.render_mesh(eye, np.array([[0, 1, 2]], np.uint32), eye, [0, 0, 1], 100.0, 0, 8)
-    with pytest.raises(TextureError, match="one array per photo"):
-        _core.blend_two_band([], [np.zeros(1, np.float32)], [], np.zeros(1, np.uint32), 1, 1.0)
 
 
 def test_results_are_typed_objects() -> None:

@@ -28,7 +28,6 @@ __all__ = [
     "TexelSamples",
     "__version__",
     "attach",
-    "blend_two_band",
     "bundle_adjust",
     "control_normals",
     "decompress_glb",
@@ -448,13 +447,3 @@ def sample_texels(
     """Linear colour and viewing-angle weight of every texel in a photo; ``photo`` may
     be a crop (its top-left pixel at ``photo_origin``) of a ``photo_size`` (width,
     height) photo that holds every pixel the texels read."""
-
-def blend_two_band(
-    colours: list[_F32],
-    weights: list[_F32],
-    seen: list[NDArray[np.bool_]],
-    cells: _U32,
-    size: int,
-    sigma: float,
-) -> _F32:
-    """Two-band blend of the photos' linear colours at every texel."""

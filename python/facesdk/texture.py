@@ -355,8 +355,7 @@ def _layout(
 
 def _blur(grid: NDArray[np.float64], sigma: float) -> NDArray[np.float64]:
     """Separable Gaussian blur of a square grid, edges repeated: a pass along the rows,
-    then one along the columns (the kernel and the order of the sums of
-    ``facesdk-render``'s ``blend_two_band``, so the result is the same to the bit)."""
+    then one along the columns."""
     radius = math.ceil(3.0 * sigma)
     kernel = []
     for i in range(-radius, radius + 1):

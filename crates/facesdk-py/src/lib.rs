@@ -49,7 +49,6 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(render::srgb8_to_linear, m)?)?;
     m.add_function(wrap_pyfunction!(render::linear_to_srgb8, m)?)?;
     m.add_function(wrap_pyfunction!(texture::sample_texels, m)?)?;
-    m.add_function(wrap_pyfunction!(texture::blend_two_band, m)?)?;
     m.add_function(wrap_pyfunction!(gltf::write_glb, m)?)?;
     m.add_function(wrap_pyfunction!(gltf::decompress_glb, m)?)?;
     m.add_function(wrap_pyfunction!(gltf::optimize_order, m)?)?;

@@ -3,12 +3,11 @@
 
 use numpy::ndarray::{Array1, Array2};
 use numpy::{
-    IntoPyArray, PyArray1, PyArray2, PyReadonlyArray1, PyReadonlyArray2, PyReadonlyArray3,
-    PyUntypedArrayMethods,
+    IntoPyArray, PyArray1, PyArray2, PyReadonlyArray2, PyReadonlyArray3, PyUntypedArrayMethods,
 };
 use pyo3::prelude::*;
 
-use crate::arrays::{flat1, flat2, rows};
+use crate::arrays::{flat2, rows};
 use crate::errors::{guarded, Domain, Failure, Raise};
 
 const DOMAIN: Domain = Domain::Texture;
@@ -119,45 +118,5 @@ pub(crate) fn sample_texels(
                 .unbind(),
             weight: Array1::from_vec(out.weight).into_pyarray(py).unbind(),
         })
-    })
-}
-
-/// Two-band blend of the photos' colours at every texel (the texture step).
-#[pyfunction]
-#[pyo3(signature = (colours, weights, seen, cells, size, sigma))]
-pub(crate) fn blend_two_band<'py>(
-    py: Python<'py>,
-    colours: Vec<PyReadonlyArray2<'py, f32>>,
-    weights: Vec<PyReadonlyArray1<'py, f32>>,
-    seen: Vec<PyReadonlyArray1<'py, bool>>,
-    cells: PyReadonlyArray1<'py, u32>,
-    size: usize,
-    sigma: f64,
-) -> PyResult<Bound<'py, PyArray2<f32>>> {
-    guarded("blend_two_band", || {
-        if colours.len() != weights.len() || colours.len() != seen.len() {
-            return Err(Failure::new(
-                DOMAIN,
-                "colours, weights and seen: one array per photo each",
-            )
-            .into());
-        }
-        let mut views = Vec::with_capacity(colours.len());
-        for ((c, w), s) in colours.iter().zip(&weights).zip(&seen) {
-            views.push(facesdk_render::ViewColours {
-                colour: rows::<f32, 3>(c, "colours", DOMAIN)?,
-                weight: flat1(w, "weights", DOMAIN)?,
-                seen: flat1(s, "seen", DOMAIN)?,
-            });
-        }
-        let cell = flat1(&cells, "cells", DOMAIN)?;
-        let out = py
-            .detach(|| facesdk_render::blend_two_band(&views, cell, size, sigma))
-            .raise_as(DOMAIN)?;
-        let n = out.len();
-        let flat: Vec<f32> = out.into_flattened();
-        Ok(Array2::from_shape_vec((n, 3), flat)
-            .map_err(|e| Failure::new(DOMAIN, e))?
-            .into_pyarray(py))
     })
 }

@@ -6,7 +6,7 @@
 //! are the same machine run the other way: [`sample_texels`] projects surface points
 //! through the same [`Camera`], tests them against the depth buffer a [`render`] made,
 //! and reads the photo with the same bilinear sRGB decoding the renderer uses for
-//! textures; [`blend_two_band`] mixes the sampled colours. One crate keeps the camera
+//! textures (the Python package blends the samples). One crate keeps the camera
 //! model, the depth convention and the colour handling ([`colour`]) identical between
 //! drawing a model and texturing it from the photos that saw it.
 //!
@@ -19,12 +19,10 @@
 //! Triangles that reach behind the near plane are skipped whole (no clipping): a face
 //! model is always in front of its cameras.
 
-mod blend;
 pub mod colour;
 mod raster;
 mod sample;
 
-pub use blend::{blend_two_band, ViewColours};
 pub use raster::{
     render, Camera, Light, Material, RenderError, RenderMesh, RenderOptions, Rendered, Texture,
 };

@@ -259,6 +259,34 @@ mod tests {
     use super::*;
     use glam::Mat3;
 
+    const OPTIONS: SampleOptions = SampleOptions {
+        grazing_cos: 0.1,
+        full_cos: 0.5,
+        view_angle: true,
+        tolerance: 1e-3,
+    };
+
+    /// A camera at the origin looking down +z, 200 px square.
+    fn camera_at_origin() -> Camera {
+        Camera {
+            rotation: Mat3::IDENTITY,
+            translation: Vec3::ZERO,
+            focal_px: 100.0,
+            width: 200,
+            height: 200,
+        }
+    }
+
+    /// A 40 px depth map of `camera_at_origin` (a fifth of its size) holding `depth`.
+    fn open_depth(depth: &[f32]) -> DepthMap<'_> {
+        DepthMap {
+            depth,
+            width: 40,
+            height: 40,
+            scale: 0.2,
+        }
+    }
+
     #[test]
     fn a_texel_facing_the_camera_takes_the_photo_colour() {
         // One triangle at z = 1 facing a camera at the origin looking down +z.
@@ -271,28 +299,12 @@ mod tests {
             barycentric: &[[0.3, 0.3], [0.3, 0.3]],
             hidden_spheres: &[],
         };
-        let camera = Camera {
-            rotation: Mat3::IDENTITY,
-            translation: Vec3::ZERO,
-            focal_px: 100.0,
-            width: 200,
-            height: 200,
-        };
+        let camera = camera_at_origin();
         let far = vec![f32::INFINITY; 40 * 40];
-        let depth = DepthMap {
-            depth: &far,
-            width: 40,
-            height: 40,
-            scale: 0.2,
-        };
+        let depth = open_depth(&far);
         let pixels = vec![188u8; 20 * 20 * 3];
         let photo = Photo::whole(&pixels, 20, 20);
-        let options = SampleOptions {
-            grazing_cos: 0.1,
-            full_cos: 0.5,
-            view_angle: true,
-            tolerance: 1e-3,
-        };
+        let options = OPTIONS;
         let s = sample_texels(&texels, &camera, &depth, &photo, &options).unwrap();
         let want = ((188.0 / 255.0 + 0.055f32) / 1.055).powf(2.4);
         assert!((s.colour[0][0] - want).abs() < 1e-5);
@@ -338,28 +350,12 @@ mod tests {
             barycentric: &barycentric,
             hidden_spheres: &[],
         };
-        let camera = Camera {
-            rotation: Mat3::IDENTITY,
-            translation: Vec3::ZERO,
-            focal_px: 100.0,
-            width: 200,
-            height: 200,
-        };
+        let camera = camera_at_origin();
         let far = vec![f32::INFINITY; 40 * 40];
-        let depth = DepthMap {
-            depth: &far,
-            width: 40,
-            height: 40,
-            scale: 0.2,
-        };
+        let depth = open_depth(&far);
         let (w, h) = (300u32, 300u32);
         let pixels: Vec<u8> = (0..w * h * 3).map(|i| (i * 7 % 251) as u8).collect();
-        let options = SampleOptions {
-            grazing_cos: 0.1,
-            full_cos: 0.5,
-            view_angle: true,
-            tolerance: 1e-3,
-        };
+        let options = OPTIONS;
         let whole = Photo::whole(&pixels, w, h);
         let want = sample_texels(&texels, &camera, &depth, &whole, &options).unwrap();
         // The triangle spans u, v in [50, 140] of the 200 px image: 75..210 of the photo.
@@ -413,12 +409,7 @@ mod tests {
         };
         let px = [0u8; 12];
         let photo = Photo::whole(&px, 2, 2);
-        let options = SampleOptions {
-            grazing_cos: 0.1,
-            full_cos: 0.5,
-            view_angle: true,
-            tolerance: 1e-3,
-        };
+        let options = OPTIONS;
         assert!(matches!(
             sample_texels(&texels, &camera, &depth, &photo, &options),
             Err(RenderError::TriangleIndex(_))
