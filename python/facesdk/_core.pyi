@@ -161,6 +161,12 @@ class DrawOrder:
 def optimize_order(triangles: _U32, vertex_count: int) -> DrawOrder:
     """A triangle and vertex order that draws fast and compresses small."""
 
+def gather_rows(targets: _F32, keep: _U32) -> _F32:
+    """(T, len(keep), 3) the vertices ``keep`` of every target (T, n, 3), in parallel."""
+
+def moving_vertices(targets: _F32) -> NDArray[np.bool_]:
+    """(n,) whether any of the targets (T, n, 3) moves each vertex (-0.0 is still)."""
+
 @final
 class SimplifiedMesh:
     """Triangles of a still part of a mesh, simplified."""
@@ -336,6 +342,9 @@ def morph_targets(
     with ``mix`` (W, T), the W weighted sums of them instead; ``contacts`` (n, 2)
     upper/lower skin pairs that the targets flagged in ``contact`` keep from crossing
     along ``up`` through the smoothing."""
+
+def mix_rows(basis: _F32, mix: _F32) -> _F32:
+    """The weighted sums (W, n, 3) of a basis (T, n, 3) by ``mix`` (W, T), in parallel."""
 
 def global_fit(generic: _F64, person: _F64) -> GlobalFitResult:
     """§2.2 from the five feature points (r1, r2, f1, f2, b) of each head."""

@@ -26,7 +26,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from ._arrays import check_bool, check_int, check_number, check_path
+from . import _core
+from ._arrays import check_bool, check_int, check_number, check_path, require
 from ._core import DrawOrder, optimize_order, simplify_mesh
 from ._io import write_bytes_atomic
 from .errors import ExportError, ExpressionError, FaceSdkError
@@ -138,16 +139,24 @@ def _draw_order(triangles: NDArray[np.uint32], vertex_count: int) -> DrawOrder:
 
 
 def _moving(deltas: NDArray[np.float32]) -> NDArray[np.bool_]:
-    """Per vertex, whether any of the (targets, n, 3) deltas moves it."""
-    if not len(deltas):
-        return np.zeros(deltas.shape[1], bool)
-    # The bits of every target OR-ed together (one pass, no temporary), the sign
-    # dropped: non-zero exactly where some delta is (-0.0 counts as none).
-    bits = np.bitwise_or.reduce(
-        np.ascontiguousarray(deltas, np.float32).view(np.uint32).reshape(len(deltas), -1),
-        axis=0,
-    ).reshape(-1, 3) & np.uint32(0x7FFFFFFF)
-    out: NDArray[np.bool_] = (bits[:, 0] | bits[:, 1] | bits[:, 2]) != 0
+    """Per vertex, whether any of the (targets, n, 3) deltas moves it (-0.0 counts as
+    none)."""
+    out: NDArray[np.bool_] = _core.moving_vertices(require(deltas, np.float32))
+    return out
+
+
+def _used(triangles: NDArray[np.int64], n: int) -> NDArray[np.int64]:
+    """The vertices (of ``n``) some of ``triangles`` use, in increasing order."""
+    used = np.zeros(n, bool)
+    used[triangles.ravel()] = True
+    return np.flatnonzero(used)
+
+
+def _rows(targets: NDArray[np.float32], keep: NDArray[np.int64]) -> NDArray[np.float32]:
+    """(T, len(keep), 3) the rows ``keep`` of every target (T, n, 3)."""
+    out: NDArray[np.float32] = _core.gather_rows(
+        require(targets, np.float32), require(keep, np.uint32)
+    )
     return out
 
 
@@ -190,8 +199,8 @@ def _part_primitives(
         vs = np.asarray(draw.vertices, np.int64)
         normals = _sub(np.asarray(mesh.normals), vs)
         zero = np.zeros((len(vs), 3), np.float32)
-        p = None if pos is None else np.take(pos, vs, axis=1)
-        n = None if nrm is None else np.take(nrm, vs, axis=1)
+        p = None if pos is None else _rows(pos, vs)
+        n = None if nrm is None else _rows(nrm, vs)
         targets = [
             GltfTarget(zero if p is None else p[t], None if n is None else n[t])
             for t in range(len(morphs.names))
@@ -341,8 +350,8 @@ def model_scene(
     )
     meshes = []
     marks = {n: [round(float(c), 7) for c in model.landmarks[n]] for n in LANDMARKS}
-    face_v = np.unique(faces[face_t]) if face_t.size else np.zeros(0, np.int64)
-    head_v = np.unique(faces[head_t]) if head_t.size else np.zeros(0, np.int64)
+    face_v = _used(faces[face_t], len(g.vertices))
+    head_v = _used(faces[head_t], len(g.vertices))
 
     def local(vs: NDArray[np.int64], ts: NDArray[np.int64]) -> NDArray[np.int64]:
         remap = np.full(len(g.vertices), -1, np.int64)
@@ -388,8 +397,8 @@ def model_scene(
         normals = _sub(np.asarray(g.normals), vs)
         tgt = []
         if with_targets and len(names):
-            pos = np.take(morphs.skin, vs, axis=1)
-            nrm = np.take(morphs.skin_normals, vs, axis=1)
+            pos = _rows(morphs.skin, vs)
+            nrm = _rows(morphs.skin_normals, vs)
             tgt = [GltfTarget(pos[t], nrm[t]) for t in range(len(names))]
         return GltfPrimitive(
             _sub(np.asarray(g.vertices), vs),

@@ -41,7 +41,7 @@ mod write;
 
 pub use decode::decompress_glb;
 pub use error::{ExportError, Place};
-pub use order::{optimize_order, Order};
+pub use order::{gather_rows, moving_vertices, optimize_order, Order, RowsError};
 pub use simplify::{simplify, Simplified, SimplifyLimits};
 pub use write::write_glb;
 

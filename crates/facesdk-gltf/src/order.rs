@@ -85,9 +85,144 @@ fn renumbered(triangles: &[[u32; 3]], triangle_order: Vec<u32>, vertex_count: us
     }
 }
 
+/// Rows that do not fit what [`gather_rows`] or [`moving_vertices`] was asked.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, thiserror::Error)]
+pub enum RowsError {
+    /// A kept vertex that the rows do not have.
+    #[error("vertex {index} does not exist (the rows have {count} vertices)")]
+    Index {
+        /// The index.
+        index: u32,
+        /// Vertices per set.
+        count: usize,
+    },
+    /// The rows (or the output) are not a whole number of sets of the given length.
+    #[error("{actual} rows do not make {sets} sets of {per_set}")]
+    Length {
+        /// Sets asked for.
+        sets: usize,
+        /// Rows per set.
+        per_set: usize,
+        /// Rows given.
+        actual: usize,
+    },
+}
+
+fn check_sets(len: usize, sets: usize, per_set: usize) -> Result<(), RowsError> {
+    if len != sets * per_set {
+        return Err(RowsError::Length {
+            sets,
+            per_set,
+            actual: len,
+        });
+    }
+    Ok(())
+}
+
+/// The vertices `keep` (in that order) of every one of `sets` sets of per-vertex rows
+/// (`rows` holds the sets one after another, `rows.len() / sets` vertices each), written
+/// into `out` (`sets × keep.len()` long) in parallel over the sets: what a primitive's
+/// morph targets hold once its vertices are reordered ([`Order::vertices`]).
+///
+/// # Errors
+/// [`RowsError`] when a kept vertex does not exist or the lengths do not fit.
+pub fn gather_rows<T: Copy + Send + Sync>(
+    rows: &[T],
+    sets: usize,
+    keep: &[u32],
+    out: &mut [T],
+) -> Result<(), RowsError> {
+    use rayon::prelude::*;
+
+    if sets == 0 {
+        return check_sets(rows.len() + out.len(), 0, 0);
+    }
+    let n = rows.len() / sets;
+    check_sets(rows.len(), sets, n)?;
+    check_sets(out.len(), sets, keep.len())?;
+    if let Some(&index) = keep.iter().find(|&&i| i as usize >= n) {
+        return Err(RowsError::Index { index, count: n });
+    }
+    if keep.is_empty() {
+        return Ok(());
+    }
+    out.par_chunks_mut(keep.len())
+        .zip(rows.par_chunks(n.max(1)))
+        .for_each(|(o, set)| {
+            for (slot, &i) in o.iter_mut().zip(keep) {
+                *slot = set[i as usize];
+            }
+        });
+    Ok(())
+}
+
+/// Per vertex, whether any of `sets` sets of deltas (one after another in `rows`)
+/// moves it: a component other than zero (`-0.0` is zero).
+///
+/// # Errors
+/// [`RowsError::Length`] when `rows` is not `sets` sets of one length.
+pub fn moving_vertices(rows: &[[f32; 3]], sets: usize) -> Result<Vec<bool>, RowsError> {
+    use rayon::prelude::*;
+
+    if sets == 0 {
+        check_sets(rows.len(), 0, 0)?;
+        return Ok(Vec::new());
+    }
+    let n = rows.len() / sets;
+    check_sets(rows.len(), sets, n)?;
+    const CHUNK: usize = 4096;
+    let mut out = vec![false; n];
+    out.par_chunks_mut(CHUNK).enumerate().for_each(|(c, o)| {
+        let start = c * CHUNK;
+        for set in 0..sets {
+            let part = &rows[set * n + start..set * n + start + o.len()];
+            for (m, r) in o.iter_mut().zip(part) {
+                *m |= r.iter().any(|&x| x != 0.0);
+            }
+        }
+    });
+    Ok(out)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn gathered_rows_follow_the_kept_vertices_in_every_set() {
+        let rows: Vec<u32> = (0..12).collect(); // 3 sets of 4
+        let mut out = vec![0; 6];
+        gather_rows(&rows, 3, &[3, 0], &mut out).unwrap();
+        assert_eq!(out, [3, 0, 7, 4, 11, 8]);
+        assert_eq!(
+            gather_rows(&rows, 3, &[4, 0], &mut out),
+            Err(RowsError::Index { index: 4, count: 4 })
+        );
+        assert!(gather_rows(&rows, 5, &[0], &mut out[..5]).is_err());
+        assert!(gather_rows(&rows, 3, &[0], &mut out).is_err());
+        gather_rows::<u32>(&[], 0, &[1], &mut []).unwrap();
+    }
+
+    #[test]
+    fn a_vertex_moves_when_any_set_moves_it() {
+        let z = [0.0f32; 3];
+        let rows = [
+            z,
+            [0.0, -0.0, 0.0],
+            [0.0, 1e-30, 0.0],
+            z,
+            z,
+            z,
+            z,
+            [-1.0, 0.0, 0.0],
+        ];
+        assert_eq!(
+            moving_vertices(&rows, 2).unwrap(),
+            [false, false, true, true]
+        );
+        assert!(moving_vertices(&rows[..7], 2).is_err());
+        assert!(moving_vertices(&[], 0).unwrap().is_empty());
+    }
 
     #[test]
     fn the_new_order_keeps_every_triangle_and_drops_unused_vertices() {

@@ -4,6 +4,7 @@
 
 use numpy::{
     PyArray1, PyArray2, PyArrayMethods, PyReadonlyArray1, PyReadonlyArray2, PyUntypedArray,
+    PyUntypedArrayMethods,
 };
 use pyo3::prelude::*;
 use pyo3::types::PyBytes;
@@ -555,5 +556,71 @@ pub(crate) fn simplify_mesh(
                 .unbind(),
             error: s.error,
         })
+    })
+}
+
+/// (T, len(keep), 3) the vertices `keep` of every target (T, n, 3), in parallel.
+#[pyfunction]
+pub(crate) fn gather_rows<'py>(
+    py: Python<'py>,
+    targets: numpy::PyReadonlyArray3<'py, f32>,
+    keep: numpy::PyReadonlyArray1<'py, u32>,
+) -> PyResult<Bound<'py, numpy::PyArray3<f32>>> {
+    guarded("gather_rows", || {
+        let shape = targets.shape();
+        if shape[2] != 3 {
+            return Err(Failure::new(
+                DOMAIN,
+                format!("targets: expected shape (T, n, 3), got {shape:?}"),
+            )
+            .into());
+        }
+        let flat: &[[f32; 3]] = bytemuck::cast_slice(
+            targets
+                .as_slice()
+                .map_err(|_| Failure::new(DOMAIN, "targets: must be C-contiguous"))?,
+        );
+        let keep = flat1(&keep, "keep", DOMAIN)?;
+        let out = numpy::PyArray3::<f32>::zeros(py, [shape[0], keep.len(), 3], false);
+        {
+            let mut w = out.readwrite();
+            let o: &mut [[f32; 3]] =
+                bytemuck::cast_slice_mut(w.as_slice_mut().map_err(|e| Failure::new(DOMAIN, e))?);
+            py.detach(|| facesdk_gltf::gather_rows(flat, shape[0], keep, o))
+                .map_err(|e| Failure::new(DOMAIN, e))?;
+        }
+        Ok(out)
+    })
+}
+
+/// (n,) whether any of the targets (T, n, 3) moves each vertex.
+#[pyfunction]
+pub(crate) fn moving_vertices<'py>(
+    py: Python<'py>,
+    targets: numpy::PyReadonlyArray3<'py, f32>,
+) -> PyResult<Bound<'py, numpy::PyArray1<bool>>> {
+    use numpy::IntoPyArray;
+
+    guarded("moving_vertices", || {
+        let shape = targets.shape();
+        if shape[2] != 3 {
+            return Err(Failure::new(
+                DOMAIN,
+                format!("targets: expected shape (T, n, 3), got {shape:?}"),
+            )
+            .into());
+        }
+        let flat: &[[f32; 3]] = bytemuck::cast_slice(
+            targets
+                .as_slice()
+                .map_err(|_| Failure::new(DOMAIN, "targets: must be C-contiguous"))?,
+        );
+        let moving = if shape[0] == 0 {
+            vec![false; shape[1]]
+        } else {
+            py.detach(|| facesdk_gltf::moving_vertices(flat, shape[0]))
+                .map_err(|e| Failure::new(DOMAIN, e))?
+        };
+        Ok(numpy::ndarray::Array1::from(moving).into_pyarray(py))
     })
 }

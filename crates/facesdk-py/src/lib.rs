@@ -45,6 +45,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(rig::deform, m)?)?;
     m.add_function(wrap_pyfunction!(rig::global_fit, m)?)?;
     m.add_function(wrap_pyfunction!(rig::morph_targets, m)?)?;
+    m.add_function(wrap_pyfunction!(rig::mix_rows, m)?)?;
     m.add_function(wrap_pyfunction!(render::render_mesh, m)?)?;
     m.add_function(wrap_pyfunction!(render::srgb8_to_linear, m)?)?;
     m.add_function(wrap_pyfunction!(render::linear_to_srgb8, m)?)?;
@@ -52,6 +53,8 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(gltf::write_glb, m)?)?;
     m.add_function(wrap_pyfunction!(gltf::decompress_glb, m)?)?;
     m.add_function(wrap_pyfunction!(gltf::optimize_order, m)?)?;
+    m.add_function(wrap_pyfunction!(gltf::gather_rows, m)?)?;
+    m.add_function(wrap_pyfunction!(gltf::moving_vertices, m)?)?;
     m.add_function(wrap_pyfunction!(gltf::simplify_mesh, m)?)?;
     Ok(())
 }

@@ -178,6 +178,64 @@ fn active(d: &[Vec3], topo: &Topology, skip: &[bool], rings: usize) -> Vec<u32> 
     all
 }
 
+/// Per vertex, the fewest smoothing passes after which it can have moved (see
+/// [`smooth`]), up to `limit + 1` (farther: not reached in `limit` passes): 0 where the
+/// displacement is non-zero, one more per edge from a vertex that smoothing reads (not
+/// a skipped one), none across a weld or contact pair.
+fn levels(
+    d: &[Vec3],
+    topo: &Topology,
+    skip: &[bool],
+    welds: &[[u32; 2]],
+    contacts: &[[u32; 2]],
+    limit: usize,
+) -> Vec<u32> {
+    let far = limit as u32 + 1;
+    let mut level = vec![far; d.len()];
+    let skipped = |i: usize| skip.get(i).copied().unwrap_or(false);
+    // Pairs that share values within a pass, both ways.
+    let mut pairs: Vec<(u32, u32)> = Vec::with_capacity(2 * (welds.len() + contacts.len()));
+    for &[a, b] in welds.iter().chain(contacts) {
+        pairs.push((a, b));
+        pairs.push((b, a));
+    }
+    let partners = Lists::from_pairs(d.len(), &pairs);
+    let mut front: Vec<u32> = (0..d.len() as u32)
+        .filter(|&i| d[i as usize] != Vec3::ZERO)
+        .collect();
+    for k in 0..=limit as u32 {
+        // Close the front over the free pairs, at the same level.
+        let mut j = 0;
+        while j < front.len() {
+            let v = front[j] as usize;
+            if level[v] > k {
+                level[v] = k;
+            }
+            for &p in partners.of(v) {
+                if level[p as usize] > k {
+                    level[p as usize] = k;
+                    front.push(p);
+                }
+            }
+            j += 1;
+        }
+        let mut next = Vec::new();
+        for &v in &front {
+            if skipped(v as usize) {
+                continue;
+            }
+            for &q in topo.neighbours.of(v as usize) {
+                if level[q as usize] > k + 1 {
+                    level[q as usize] = k + 1;
+                    next.push(q);
+                }
+            }
+        }
+        front = next;
+    }
+    level
+}
+
 fn hold_contact(d: &mut [Vec3], contacts: &[[u32; 2]], up: Vec3) {
     for &[a, b] in contacts {
         let gap = (d[a as usize] - d[b as usize]).dot(up);
@@ -198,13 +256,24 @@ fn smooth(
     s: Smoothing,
 ) {
     let skipped = |i: usize| skip.get(i).copied().unwrap_or(false);
-    let region = active(d, topo, skip, s.iterations);
+    let mut region = active(d, topo, skip, s.iterations);
     if region.is_empty() {
         return;
     }
+    // Pass k can change only the vertices within k + 1 steps of a moving one (a step
+    // along an edge from a vertex that is smoothed, or across a weld or contact pair
+    // for free, as those share their values within the pass); the rest of the region
+    // is still zero with zero neighbours, and stays so. So pass k smooths a prefix of
+    // the region ordered by that distance, with the same result as smoothing it all.
+    let level = levels(d, topo, skip, welds, contacts, s.iterations);
+    region.sort_by_key(|&i| level[i as usize]);
+    let reach: Vec<usize> = (0..s.iterations)
+        .map(|k| region.partition_point(|&i| level[i as usize] as usize <= k + 1))
+        .collect();
     let mut next: Vec<Vec3> = region.iter().map(|&i| d[i as usize]).collect();
-    for _ in 0..s.iterations {
-        for (out, &i) in next.iter_mut().zip(&region) {
+    for &upto in &reach {
+        let region = &region[..upto];
+        for (out, &i) in next.iter_mut().zip(region) {
             let own = d[i as usize];
             let mut sum = Vec3::ZERO;
             let mut count = 0u32;
@@ -575,7 +644,6 @@ pub fn mix_targets(
     positions: &mut [Vec3],
     normals: &mut [Vec3],
 ) -> Result<(), RigError> {
-    let t = targets.len();
     let n = targets.first().map_or(0, |x| x.positions.len());
     if let Some(bad) = targets
         .iter()
@@ -587,6 +655,21 @@ pub fn mix_targets(
             actual: bad.positions.len().min(bad.normals.len()),
         });
     }
+    let p: Vec<&[Vec3]> = targets.iter().map(|t| t.positions.as_slice()).collect();
+    let nr: Vec<&[Vec3]> = targets.iter().map(|t| t.normals.as_slice()).collect();
+    check_mix(targets.len(), n, mix, positions.len(), "positions")?;
+    check_mix(targets.len(), n, mix, normals.len(), "normals")?;
+    mix_rows(&p, mix, positions)?;
+    mix_rows(&nr, mix, normals)
+}
+
+fn check_mix(
+    t: usize,
+    n: usize,
+    mix: &[f32],
+    out: usize,
+    what: &'static str,
+) -> Result<usize, RigError> {
     let outputs = mix.len().checked_div(t).unwrap_or(0);
     if t == 0 || mix.len() != outputs * t {
         return Err(RigError::LengthMismatch {
@@ -595,24 +678,42 @@ pub fn mix_targets(
             actual: mix.len(),
         });
     }
-    for (what, len) in [("positions", positions.len()), ("normals", normals.len())] {
-        if len != outputs * n {
-            return Err(RigError::LengthMismatch {
-                what,
-                expected: outputs * n,
-                actual: len,
-            });
-        }
+    if out != outputs * n {
+        return Err(RigError::LengthMismatch {
+            what,
+            expected: outputs * n,
+            actual: out,
+        });
     }
+    Ok(outputs)
+}
+
+/// Weighted sums of equally long rows of vectors (a basis of displacements), written
+/// into `out` (`outputs × n` long): output `o` is `Σ_k mix[o · T + k] · rows[k]`
+/// (`mix` is `outputs × T`, row-major), in parallel over the outputs. Zero weights
+/// cost nothing, and a row that is one weight of 1 copies its source.
+///
+/// # Errors
+/// [`RigError::LengthMismatch`] when the rows differ in length, or `mix` or `out` do
+/// not fit.
+pub fn mix_rows(rows: &[&[Vec3]], mix: &[f32], out: &mut [Vec3]) -> Result<(), RigError> {
+    let t = rows.len();
+    let n = rows.first().map_or(0, |x| x.len());
+    if let Some(bad) = rows.iter().find(|x| x.len() != n) {
+        return Err(RigError::LengthMismatch {
+            what: "row",
+            expected: n,
+            actual: bad.len(),
+        });
+    }
+    check_mix(t, n, mix, out.len(), "out")?;
     if n == 0 {
         return Ok(());
     }
-    positions
-        .par_chunks_mut(n)
-        .zip(normals.par_chunks_mut(n))
+    out.par_chunks_mut(n)
         .zip(mix.par_chunks(t))
-        .for_each(|((p, nr), row)| {
-            let terms: Vec<(usize, f32)> = row
+        .for_each(|(o, weights)| {
+            let terms: Vec<(usize, f32)> = weights
                 .iter()
                 .enumerate()
                 .filter(|(_, &w)| w != 0.0)
@@ -620,19 +721,14 @@ pub fn mix_targets(
                 .collect();
             if let [(k, w)] = terms[..] {
                 if w == 1.0 {
-                    p.copy_from_slice(&targets[k].positions);
-                    nr.copy_from_slice(&targets[k].normals);
+                    o.copy_from_slice(rows[k]);
                     return;
                 }
             }
-            p.fill(Vec3::ZERO);
-            nr.fill(Vec3::ZERO);
+            o.fill(Vec3::ZERO);
             for &(k, w) in &terms {
-                for (o, d) in p.iter_mut().zip(&targets[k].positions) {
-                    *o += w * *d;
-                }
-                for (o, d) in nr.iter_mut().zip(&targets[k].normals) {
-                    *o += w * *d;
+                for (a, d) in o.iter_mut().zip(rows[k]) {
+                    *a += w * *d;
                 }
             }
         });
@@ -703,6 +799,116 @@ mod tests {
             normals: vec![Vec3::X],
         }];
         assert!(mix_targets(&t, &[1.0], &mut [Vec3::ZERO; 2], &mut [Vec3::ZERO; 2]).is_err());
+    }
+
+    /// Every pass over the whole region, as smoothing is defined.
+    fn smooth_everywhere(
+        d: &mut [Vec3],
+        topo: &Topology,
+        welds: &[[u32; 2]],
+        skip: &[bool],
+        contacts: &[[u32; 2]],
+        s: Smoothing,
+    ) {
+        let region = active(d, topo, skip, s.iterations);
+        let mut next = vec![Vec3::ZERO; region.len()];
+        for _ in 0..s.iterations {
+            for (out, &i) in next.iter_mut().zip(&region) {
+                let own = d[i as usize];
+                let (mut sum, mut count) = (Vec3::ZERO, 0u32);
+                for &j in topo.neighbours.of(i as usize) {
+                    if !skip[j as usize] {
+                        sum += d[j as usize];
+                        count += 1;
+                    }
+                }
+                *out = if count == 0 {
+                    own
+                } else {
+                    own + (sum / count as f32 - own) * s.strength
+                };
+            }
+            for (&i, v) in region.iter().zip(&next) {
+                d[i as usize] = *v;
+            }
+            for &[a, b] in welds {
+                let both = 0.5 * (d[a as usize] + d[b as usize]);
+                d[a as usize] = both;
+                d[b as usize] = both;
+            }
+            hold_contact(d, contacts, Vec3::Y);
+        }
+    }
+
+    #[test]
+    fn smoothing_pass_by_pass_outward_matches_smoothing_everywhere() {
+        // A 30 x 30 grid: a bump in one corner, a weld that carries it far across the
+        // grid (as a seam does), a skipped band and a contact pair.
+        let k = 30u32;
+        let mut faces = Vec::new();
+        for j in 0..k - 1 {
+            for i in 0..k - 1 {
+                let a = j * k + i;
+                faces.push([a, a + 1, a + k]);
+                faces.push([a + 1, a + 1 + k, a + k]);
+            }
+        }
+        let n = (k * k) as usize;
+        let topo = Topology::new(n, &faces, &[]);
+        let mut d = vec![Vec3::ZERO; n];
+        for j in 0..4 {
+            for i in 0..4 {
+                d[(j * k + i) as usize] = Vec3::new(0.3 * i as f32, 1.0, -0.2 * j as f32);
+            }
+        }
+        let skip: Vec<bool> = (0..n).map(|v| v % k as usize == 12).collect();
+        // The first weld's far end lies in the region, where its neighbours take up the
+        // value long before the bump itself would reach them; the second's outside.
+        let welds = [[2 * k + 2, 8 * k + 9], [k + 1, 25 * k + 20]];
+        let contacts = [[5 * k + 5, 6 * k + 5]];
+        for s in [
+            Smoothing {
+                iterations: 20,
+                strength: 0.5,
+            },
+            Smoothing {
+                iterations: 3,
+                strength: 1.0,
+            },
+        ] {
+            let mut fast = d.clone();
+            smooth(&mut fast, &topo, &welds, &skip, &contacts, Vec3::Y, s);
+            let mut plain = d.clone();
+            smooth_everywhere(&mut plain, &topo, &welds, &skip, &contacts, s);
+            assert_eq!(fast, plain);
+            assert!(
+                fast[(25 * k + 20) as usize] != Vec3::ZERO,
+                "the weld carries it"
+            );
+            // Two edges from the weld's end, in the region of 20 passes, not of 3.
+            assert_eq!(
+                fast[(8 * k + 11) as usize] != Vec3::ZERO,
+                s.iterations == 20
+            );
+        }
+    }
+
+    #[test]
+    fn mixed_rows_are_weighted_sums_and_misfits_are_refused() {
+        let a = [Vec3::X, Vec3::Y];
+        let b = [Vec3::Z, Vec3::ONE];
+        let mut out = vec![Vec3::splat(9.0); 6];
+        mix_rows(&[&a, &b], &[0.0, 1.0, 2.0, -1.0, 0.0, 0.0], &mut out).unwrap();
+        assert_eq!(&out[..2], &b);
+        assert_eq!(
+            &out[2..4],
+            &[Vec3::new(2.0, 0.0, -1.0), Vec3::new(-1.0, 1.0, -1.0)]
+        );
+        assert_eq!(&out[4..], &[Vec3::ZERO; 2]);
+        assert!(mix_rows(&[&a, &b[..1]], &[1.0, 0.0], &mut out[..2]).is_err());
+        assert!(mix_rows(&[&a, &b], &[1.0, 0.0, 1.0], &mut out[..2]).is_err());
+        assert!(mix_rows(&[&a, &b], &[1.0, 0.0], &mut out[..3]).is_err());
+        assert!(mix_rows(&[], &[], &mut []).is_err());
     }
 
     #[test]

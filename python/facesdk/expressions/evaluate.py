@@ -90,13 +90,13 @@ def _rotation(axis: Array, degrees: float) -> Array:
     return out
 
 
-def _rotate_each(rel: Array, axes: Array, degrees: Array) -> Array:
-    """Displacement of each point ``rel`` (n, 3) turned about its own unit axis (n, 3)
-    by its own angle (n,) (Rodrigues' formula, vectorized)."""
+def _rotate_each(rel: Array, cross: Array, along: Array, degrees: Array) -> Array:
+    """Displacement of each point ``rel`` (n, 3) turned about its own unit axis k (n, 3)
+    by its own angle (n,) (Rodrigues' formula, vectorized), given k × rel (``cross``)
+    and (k · rel) k (``along``), which do not depend on the angle."""
     t = np.radians(degrees)[:, None]
-    cross = np.cross(axes, rel)
-    along = np.sum(axes * rel, axis=1, keepdims=True) * axes
-    turned = rel * np.cos(t) + cross * np.sin(t) + along * (1.0 - np.cos(t))
+    cos = np.cos(t)
+    turned = rel * cos + cross * np.sin(t) + along * (1.0 - cos)
     out: Array = np.where(np.abs(degrees)[:, None] > 1e-9, turned - rel, 0.0)
     return out
 
@@ -121,6 +121,30 @@ class _LidProfile:
         beyond = np.maximum(np.maximum(first - azimuth, azimuth - last), 0.0)
         fade = smooth_weight(beyond / CORNER_FADE_DEG)
         return bu, bl, fade
+
+
+@dataclass(frozen=True)
+class _LidGeometry:
+    """Points near one eye (``near``: their indices) as its lids' fields need them: from
+    the eye's centre (``rel``, model units; ``rho``, mm), the parts of ``rel`` across
+    and along the axis its meridian turns about (``cross``, ``along``: see
+    :func:`_rotate_each`), the opening and corner fade at their azimuths, where they lie
+    against the margins (``m``: 0 at the lower margin, 1 at the upper) and their reach
+    weight."""
+
+    near: NDArray[np.int64]
+    rel: Array
+    cross: Array
+    along: Array
+    rho: Array
+    opening: Array
+    fade: Array
+    band: NDArray[np.bool_]
+    beyond_upper: NDArray[np.bool_]
+    beyond_lower: NDArray[np.bool_]
+    on_ball: NDArray[np.bool_]
+    m: Array
+    reach: Array
 
 
 #: Mouth parts on one side of the mouth line whatever their position: the upper teeth
@@ -156,6 +180,7 @@ class _Context:
         }
         self.eyes = {n: np.asarray(m.vertices, np.float64) for n, m in model.eyes.items()}
         self._shapes: dict[str, tuple[Array, dict[str, Array]]] = {}
+        self._lid_points: dict[tuple[str, int], tuple[Array, _LidGeometry | None]] = {}
 
     @cached_property
     def control_normals(self) -> Array:
@@ -238,31 +263,63 @@ class _Context:
 
     # ---------------------------------------------------------------- movers
 
-    def _lid_field(self, lid: Lid, points: Array) -> Array:
-        """Displacement of points by a lid's turn about its eyeball's centre."""
-        prof = self.lid_profile(lid.eye)
+    def _lid_geometry(self, eye: str, points: Array) -> _LidGeometry | None:
+        """Where ``points`` lie around one eye, as every lid of that eye needs it (kept
+        per eye and read-only point set: an eye's lids share it)."""
+        key = (eye, id(points))
+        hit = self._lid_points.get(key)
+        if hit is not None and hit[0] is points:
+            return hit[1]
+        prof = self.lid_profile(eye)
         # Only points within the lid's reach of the eye move: the rest is zero.
-        out = np.zeros_like(points)
         rho_all = np.linalg.norm(points - prof.centre, axis=1) / self.frame.unit
         near = np.flatnonzero(rho_all < prof.radius_mm + LID_FULL_MM + LID_FADE_MM)
-        if not near.size:
+        geo = None
+        if near.size:
+            sub = points[near]
+            az, el, rho = self._spherical(sub, prof.centre)
+            bu, bl, fade = prof.at(az)
+            opening = np.maximum(bu - bl, 0.0)
+            a = np.radians(az)
+            rel = sub - prof.centre
+            # Each point turns along its own meridian of the eyeball: about the
+            # horizontal axis perpendicular to its azimuth.
+            axes = np.stack([np.cos(a), np.zeros_like(a), -np.sin(a)], axis=1) @ self.frame.axes
+            geo = _LidGeometry(
+                near=near,
+                rel=rel,
+                cross=np.cross(axes, rel),
+                along=np.sum(axes * rel, axis=1, keepdims=True) * axes,
+                rho=rho,
+                opening=opening,
+                fade=fade,
+                band=(el > bl) & (el < bu),  # between the margins' elevations
+                beyond_upper=el >= bu,
+                beyond_lower=el <= bl,
+                on_ball=rho < prof.radius_mm,
+                m=np.where(opening > 0, (el - bl) / np.maximum(opening, 1e-9), 0.0),
+                # The lid's own skin, on the eyeball, turns fully; skin farther out
+                # (toward the brow, the temple, the cheek) less and less, stretching
+                # as a lid does.
+                reach=smooth_weight((rho - prof.radius_mm - LID_FULL_MM) / LID_FADE_MM),
+            )
+        if isinstance(points, np.ndarray) and not points.flags.writeable:
+            self._lid_points[key] = (points, geo)
+        return geo
+
+    def _lid_field(self, lid: Lid, points: Array) -> Array:
+        """Displacement of points by a lid's turn about its eyeball's centre."""
+        out = np.zeros_like(points)
+        geo = self._lid_geometry(lid.eye, points)
+        if geo is None:
             return out
-        points = points[near]
-        az, el, rho = self._spherical(points, prof.centre)
-        bu, bl, fade = prof.at(az)
-        opening = np.maximum(bu - bl, 0.0)
-        band = (el > bl) & (el < bu)  # between the margins' elevations
-        on_ball = rho < prof.radius_mm
-        m = np.where(opening > 0, (el - bl) / np.maximum(opening, 1e-9), 0.0)
-        # The lid's own skin, on the eyeball, turns fully; skin farther out (toward the
-        # brow, the temple, the cheek) less and less, stretching as a lid does.
-        reach = smooth_weight((rho - prof.radius_mm - LID_FULL_MM) / LID_FADE_MM)
+        rho, reach, on_ball, m = geo.rho, geo.reach, geo.on_ball, geo.m
         if lid.which == "upper":
-            beyond = el >= bu
+            beyond = geo.beyond_upper
             side = 1.0 - smooth_weight((m - OPENING_LO) / (OPENING_HI - OPENING_LO))
             sign = 1.0
         else:
-            beyond = el <= bl
+            beyond = geo.beyond_lower
             side = 1.0 - smooth_weight((1.0 - m - OPENING_LO) / (OPENING_HI - OPENING_LO))
             sign = -1.0
         # Between the margins: the skin on the eyeball (the hidden skin that joins the
@@ -274,15 +331,12 @@ class _Context:
             in_band = np.where(on_ball, 0.0, side * reach)
         else:
             in_band = side * np.where(on_ball, 1.0, reach)
-        w = np.where(band, in_band, np.where(beyond, reach, 0.0)) * fade
-        angles = sign * lid.close * opening * w
-        # Each point turns along its own meridian of the eyeball (about the horizontal
-        # axis perpendicular to its azimuth), so its elevation changes by exactly the
-        # angle, at the eye's corners as in its middle.
-        a = np.radians(az)
-        axes = np.stack([np.cos(a), np.zeros_like(a), -np.sin(a)], axis=1) @ self.frame.axes
-        rel = points - prof.centre
-        turn = _rotate_each(rel, axes, angles)
+        w = np.where(geo.band, in_band, np.where(beyond, reach, 0.0)) * geo.fade
+        angles = sign * lid.close * geo.opening * w
+        # Each point turns along its own meridian of the eyeball, so its elevation
+        # changes by exactly the angle, at the eye's corners as in its middle.
+        rel = geo.rel
+        turn = _rotate_each(rel, geo.cross, geo.along, angles)
         # A morph target is a straight line from neutral to its end, so at weight 1/2 a
         # lid turned by θ about the eyeball's centre would pass 1 − cos(θ/2) of its
         # radius inside it (a millimetre for a blink), and the eye would show through
@@ -294,7 +348,7 @@ class _Context:
         lift_mm = np.where(on_ball, 0.0, 2.0 * rho * (1.0 - np.cos(half)))
         moved = rel + turn
         outward = moved / np.maximum(np.linalg.norm(moved, axis=1, keepdims=True), 1e-12)
-        out[near] = turn + outward * (lift_mm * self.frame.unit)[:, None]
+        out[geo.near] = turn + outward * (lift_mm * self.frame.unit)[:, None]
         return out
 
     def _gaze(self, gaze: Gaze) -> dict[str, Array]:
@@ -528,18 +582,14 @@ def morph_set(
             nrm[t] = np.where(small[:, None], 0.0, dn)
         parts_basis[name] = (pos, nrm)
 
-    copies = [t for t, terms in enumerate(rows) if len(terms) == 1 and terms[0][1] == 1.0]
-    sums = [t for t in range(len(rows)) if t not in set(copies)]
-    weights = mix[sums]
-
-    def combine(a: F32) -> F32:
-        # Shapes copied, recipes as one matrix product over the basis rows.
-        out = np.empty((len(wanted), *a.shape[1:]), np.float32)
-        if copies:
-            out[copies] = a[[rows[t][0][0] for t in copies]]
-        if sums:
-            out[sums] = (weights @ a.reshape(len(a), -1)).reshape(len(sums), *a.shape[1:])
-        return out
-
-    parts = {k: (combine(p), combine(n)) for k, (p, n) in parts_basis.items()}
-    return MorphSet(wanted, skin_pos, skin_nrm, parts, combine(control))
+    # The control nodes' and every part's basis side by side, mixed in one native pass
+    # (a BLAS product would leave its threads spinning beside the native rig's).
+    blocks = [control, *(x for pair in parts_basis.values() for x in pair)]
+    mixed = _core.mix_rows(np.concatenate(blocks, axis=1), mix)
+    pieces = iter(
+        np.ascontiguousarray(p)
+        for p in np.split(mixed, np.cumsum([b.shape[1] for b in blocks])[:-1], axis=1)
+    )
+    control_out = next(pieces)
+    parts = {k: (next(pieces), next(pieces)) for k in parts_basis}
+    return MorphSet(wanted, skin_pos, skin_nrm, parts, control_out)

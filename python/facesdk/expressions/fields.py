@@ -101,6 +101,7 @@ class FaceFrame:
         self._anchors = dict(anchors)
         self._resolved: dict[str, Array] = {}
         self._frames: dict[int, tuple[Array, Array]] = {}
+        self._sorted: dict[int, tuple[Array, NDArray[np.intp], Array]] = {}
         self._weights: dict[tuple[Region, int, int], tuple[Array, Any, Array]] = {}
 
     # ------------------------------------------------------------------ conversions
@@ -136,6 +137,23 @@ class FaceFrame:
         out: Array = (np.asarray(points, np.float64) @ self.axes.T) / self.unit
         if isinstance(points, np.ndarray) and not points.flags.writeable:
             self._frames[key] = (points, out)
+        return out
+
+    def _slab(self, points: Array, framed: Array, low: float, high: float) -> NDArray[np.intp]:
+        """Indices of the points whose frame x may lie in (low, high): a superset, from
+        the points sorted by x (kept per read-only point set, as their coordinates)."""
+        key = id(points)
+        hit = self._sorted.get(key)
+        if hit is None or hit[0] is not points:
+            order = np.argsort(framed[:, 0], kind="stable")
+            hit = (points, order, framed[order, 0])
+            if isinstance(points, np.ndarray) and not points.flags.writeable:
+                self._sorted[key] = hit
+        _, order, xs = hit
+        # A hair wider than the interval: the box test decides at its edges.
+        pad = 1e-9 * max(1.0, abs(low), abs(high))
+        lo, hi = np.searchsorted(xs, [low - pad, high + pad])
+        out: NDArray[np.intp] = order[lo:hi]
         return out
 
     # ------------------------------------------------------------------ points
@@ -229,15 +247,21 @@ class FaceFrame:
 
     def _weight(self, region: Region, points: Array, forced: NDArray[np.int8] | None) -> Array:
         centre = self.point(region.centre)
-        local = self.local(points, centre)
         radii = np.asarray(region.radii, np.float64)
         # The ellipsoid's bounding box first: most points of a face are outside it.
+        # Those within its extent along x (a slab of the points sorted by x) are the
+        # only candidates; the box test is the same on them.
+        framed = self._in_frame(points)
+        offset = (np.asarray(centre, np.float64) @ self.axes.T) / self.unit
+        candidates = self._slab(points, framed, offset[0] - radii[0], offset[0] + radii[0])
+        local = framed[candidates] - offset
         a = np.abs(local)
-        idx = np.flatnonzero((a[:, 0] < radii[0]) & (a[:, 1] < radii[1]) & (a[:, 2] < radii[2]))
-        w = np.zeros(len(local))
+        inside = (a[:, 0] < radii[0]) & (a[:, 1] < radii[1]) & (a[:, 2] < radii[2])
+        idx, local = candidates[inside], local[inside]
+        w = np.zeros(len(framed))
         if not idx.size:
             return w
-        r = np.sqrt(np.sum((local[idx] / radii) ** 2, axis=1))
+        r = np.sqrt(np.sum((local / radii) ** 2, axis=1))
         core = region.core
         sub = smooth_weight((r - core) / max(1.0 - core, 1e-9))
         if region.mouth is not None:

@@ -248,9 +248,14 @@ def vertex_normals(
     v = np.asarray(v, dtype=np.float64)
     f = np.asarray(f, dtype=np.int64)
     fn = np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]])
-    acc = np.zeros_like(v)
-    for k in range(3):
-        np.add.at(acc, f[:, k], fn)
+    # Each vertex's sum over its triangles, one component at a time (bincount is much
+    # faster than an unbuffered add).
+    corners = f.ravel()
+    spread = np.repeat(fn, 3, axis=0)
+    acc = np.stack(
+        [np.bincount(corners, weights=spread[:, c], minlength=len(v)) for c in range(3)],
+        axis=1,
+    )
     # Seam copies share one normal so the shading has no crease there.
     both = acc[seam[:, 0]] + acc[seam[:, 1]]
     acc[seam[:, 0]] = both
