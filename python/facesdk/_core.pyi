@@ -343,8 +343,9 @@ def morph_targets(
     upper/lower skin pairs that the targets flagged in ``contact`` keep from crossing
     along ``up`` through the smoothing."""
 
-def mix_rows(basis: _F32, mix: _F32) -> _F32:
-    """The weighted sums (W, n, 3) of a basis (T, n, 3) by ``mix`` (W, T), in parallel."""
+def mix_rows(bases: list[_F32], mix: _F32) -> list[_F32]:
+    """For each basis (T, n_i, 3), its weighted sums (W, n_i, 3) by ``mix`` (W, T), in
+    parallel."""
 
 def global_fit(generic: _F64, person: _F64) -> GlobalFitResult:
     """§2.2 from the five feature points (r1, r2, f1, f2, b) of each head."""

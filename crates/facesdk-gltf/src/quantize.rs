@@ -288,28 +288,28 @@ impl Grid {
     }
 }
 
-/// `x` · `scale` rounded to a whole multiple of 2^(`full` − `bits`) (a value of `bits`
-/// bits kept in a wider integer, so the codec sees zero low bits), then clamped to
-/// ±`scale`, so the ends stay within half a step too.
-fn coarse(x: f64, scale: f64, full: u8, bits: u8) -> i32 {
+/// The quantizer that takes `x` to `x` · `scale` rounded to a whole multiple of
+/// 2^(`full` − `bits`) (a value of `bits` bits kept in a wider integer, so the codec
+/// sees zero low bits), then clamped to ±`scale`, so the ends stay within half a step
+/// too.
+fn coarse(scale: f64, full: u8, bits: u8) -> impl Fn(f32) -> i32 {
     let m = 1i32 << (full - bits.clamp(2, full));
-    let q = round_clamped(x * scale / f64::from(m), scale) * m;
-    q.clamp(-(scale as i32), scale as i32)
+    // `scale / m` is exact (m is a power of two), so `x · per_step` rounds as
+    // `x · scale / m` does.
+    let per_step = scale / f64::from(m);
+    let limit = scale as i32;
+    move |x| (round_clamped(f64::from(x) * per_step, scale) * m).clamp(-limit, limit)
 }
 
 /// Unit vectors (or deltas of them within [-1, 1]) as normalized BYTE, on a grid of
 /// `bits` bits (8: every BYTE value); `None` when a component leaves [-1, 1].
 pub(crate) fn normalized_bytes(rows: &[[f32; 3]], bits: u8) -> Option<Column> {
-    if rows.iter().flatten().any(|x| x.abs() > 1.0) {
+    if rows.as_flattened().iter().any(|x| x.abs() > 1.0) {
         return None;
     }
+    let q = coarse(127.0, 8, bits);
     Some(Column {
-        values: Values::I8(
-            rows.iter()
-                .flatten()
-                .map(|&x| coarse(f64::from(x), 127.0, 8, bits) as i8)
-                .collect(),
-        ),
+        values: Values::I8(rows.as_flattened().iter().map(|&x| q(x) as i8).collect()),
         components: 3,
         normalized: true,
     })
@@ -322,13 +322,9 @@ pub(crate) fn normalized_uvs(rows: &[[f32; 2]], bits: u8) -> Option<Column> {
     if rows.iter().flatten().any(|x| !(0.0..=1.0).contains(x)) {
         return None;
     }
+    let q = coarse(65535.0, 16, bits);
     Some(Column {
-        values: Values::U16(
-            rows.iter()
-                .flatten()
-                .map(|&x| coarse(f64::from(x), 65535.0, 16, bits) as u16)
-                .collect(),
-        ),
+        values: Values::U16(rows.as_flattened().iter().map(|&x| q(x) as u16).collect()),
         components: 2,
         normalized: true,
     })
@@ -337,6 +333,29 @@ pub(crate) fn normalized_uvs(rows: &[[f32; 2]], bits: u8) -> Option<Column> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_quantizer_rounds_as_scaling_then_dividing_by_the_step_does() {
+        // x · scale / m, rounded, for every grid coarseness: the quantizer multiplies by
+        // scale / m instead, which must give the same integers (m is a power of two).
+        let mut x = -1.0f32;
+        let mut values = Vec::new();
+        while x <= 1.0 {
+            values.extend([x, x.next_up(), x.next_down()]);
+            x += 1.0 / 4096.0;
+        }
+        for (scale, full) in [(127.0, 8u8), (65535.0, 16)] {
+            for bits in 2..=full {
+                let q = coarse(scale, full, bits);
+                let m = 1i32 << (full - bits);
+                for &x in &values {
+                    let reference = (round_clamped(f64::from(x) * scale / f64::from(m), scale) * m)
+                        .clamp(-(scale as i32), scale as i32);
+                    assert_eq!(q(x), reference, "x {x}, {bits} of {full} bits");
+                }
+            }
+        }
+    }
 
     #[test]
     fn bytes_follow_the_extension_equations() {

@@ -405,42 +405,43 @@ pub(crate) fn morph_targets(
     })
 }
 
-/// Weighted sums (W, n, 3) of a basis of displacements (T, n, 3) by `mix` (W, T), in
-/// parallel over the sums.
+/// For each basis of displacements (T, n_i, 3) in `bases`, its weighted sums
+/// (W, n_i, 3) by `mix` (W, T), each in parallel over the sums.
 #[pyfunction]
 pub(crate) fn mix_rows<'py>(
     py: Python<'py>,
-    basis: PyReadonlyArray3<'py, f32>,
+    bases: Vec<PyReadonlyArray3<'py, f32>>,
     mix: PyReadonlyArray2<'py, f32>,
-) -> PyResult<Bound<'py, PyArray3<f32>>> {
+) -> PyResult<Vec<Bound<'py, PyArray3<f32>>>> {
     guarded("mix_rows", || {
-        let shape = basis.shape();
-        let (t, n) = (shape[0], shape[1]);
         let m = mix.shape();
-        if shape[2] != 3 || m[1] != t {
-            return Err(Failure::new(
-                DOMAIN,
-                format!("basis {shape:?} and mix {m:?}: expected (T, n, 3) and (W, T)"),
-            )
-            .into());
-        }
-        let flat: &[Vec3] = bytemuck::cast_slice(
-            basis
-                .as_slice()
-                .map_err(|_| Failure::new(DOMAIN, "basis: must be C-contiguous"))?,
-        );
         let weights = crate::arrays::flat2(&mix, "mix", DOMAIN)?;
-        let out = PyArray3::<f32>::zeros(py, [m[0], n, 3], false);
-        if t == 0 || n == 0 {
-            return Ok(out);
-        }
-        let rows: Vec<&[Vec3]> = flat.chunks(n).collect();
-        {
-            let mut w = out.readwrite();
-            let o: &mut [Vec3] =
-                bytemuck::cast_slice_mut(w.as_slice_mut().map_err(|e| Failure::new(DOMAIN, e))?);
-            py.detach(|| facesdk_rig::mix_rows(&rows, weights, o))
-                .raise()?;
+        let mut out = Vec::with_capacity(bases.len());
+        for (b, basis) in bases.iter().enumerate() {
+            let shape = basis.shape();
+            let (t, n) = (shape[0], shape[1]);
+            if shape[2] != 3 || m[1] != t {
+                return Err(Failure::new(
+                    DOMAIN,
+                    format!("bases[{b}] {shape:?} and mix {m:?}: expected (T, n, 3) and (W, T)"),
+                )
+                .into());
+            }
+            let flat: &[Vec3] =
+                bytemuck::cast_slice(basis.as_slice().map_err(|_| {
+                    Failure::new(DOMAIN, format!("bases[{b}]: must be C-contiguous"))
+                })?);
+            let sums = PyArray3::<f32>::zeros(py, [m[0], n, 3], false);
+            if t > 0 && n > 0 {
+                let rows: Vec<&[Vec3]> = flat.chunks(n).collect();
+                let mut w = sums.readwrite();
+                let o: &mut [Vec3] = bytemuck::cast_slice_mut(
+                    w.as_slice_mut().map_err(|e| Failure::new(DOMAIN, e))?,
+                );
+                py.detach(|| facesdk_rig::mix_rows(&rows, weights, o))
+                    .raise()?;
+            }
+            out.push(sums);
         }
         Ok(out)
     })

@@ -510,9 +510,10 @@ def morph_set(
     basis = list(dict.fromkeys(s for w in recipes.values() for s, x in w.items() if x))
     ctx = _Context(model, lib)
     shapes = [ctx.shape(lib.shapes[name]) for name in basis]
-    control = require(
-        np.stack([c for c, _ in shapes]) if shapes else np.zeros((0, *ctx.control.shape)),
-        np.float32,
+    control = (
+        np.stack([c for c, _ in shapes], dtype=np.float32)
+        if shapes
+        else np.zeros((0, *ctx.control.shape), np.float32)
     )
     att = model.attachment
     normal_welds, smooth_welds = _skin_welds(model)
@@ -582,14 +583,11 @@ def morph_set(
             nrm[t] = np.where(small[:, None], 0.0, dn)
         parts_basis[name] = (pos, nrm)
 
-    # The control nodes' and every part's basis side by side, mixed in one native pass
-    # (a BLAS product would leave its threads spinning beside the native rig's).
-    blocks = [control, *(x for pair in parts_basis.values() for x in pair)]
-    mixed = _core.mix_rows(np.concatenate(blocks, axis=1), mix)
-    pieces = iter(
-        np.ascontiguousarray(p)
-        for p in np.split(mixed, np.cumsum([b.shape[1] for b in blocks])[:-1], axis=1)
+    # The control nodes' and every part's recipes mixed natively (a BLAS product
+    # would leave its threads spinning beside the native rig's).
+    mixed = iter(
+        _core.mix_rows([control, *(x for pair in parts_basis.values() for x in pair)], mix)
     )
-    control_out = next(pieces)
-    parts = {k: (next(pieces), next(pieces)) for k in parts_basis}
+    control_out = next(mixed)
+    parts = {k: (next(mixed), next(mixed)) for k in parts_basis}
     return MorphSet(wanted, skin_pos, skin_nrm, parts, control_out)
