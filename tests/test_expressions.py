@@ -886,28 +886,27 @@ FLIPS_MEASURED = {
     # The lids' folds are at the eyes' corners (the canthi), where the opening the lids
     # close narrows to nothing within a few degrees of azimuth and the skin there
     # shears; the skin behind the eyeballs, which nothing sees, is not counted.
-    "eyeBlinkLeft": "169-179 deg, 27-63 triangles at the eye's corners",
-    "eyeBlinkRight": "172-178 deg, 22-65 triangles at the eye's corners",
+    "eyeBlinkLeft": "169-179 deg, 16-25 triangles at the eye's corners, most at the inner one",
+    "eyeBlinkRight": "163-178 deg, 15-21 triangles at the eye's corners, most at the inner one",
     "eyeLookDownLeft": "170-179 deg, 1-4 triangles at the corners",
-    "eyeLookDownRight": "93-174 deg, 2-9 triangles at the corners",
-    "eyeLookUpRight": "120 deg, 1 triangle on the generic head",
-    "eyeSquintLeft": "159-177 deg, 5-9 triangles at the corners",
-    "eyeSquintRight": "163-174 deg, 7-37 triangles at the corners",
-    "eyeWideLeft": "78-179 deg, 0-3 triangles at the corners",
-    "eyeWideRight": "80-153 deg, 0-1 triangle at the corners",
-    "cheekSquintLeft": "70-170 deg, 0-2 triangles in the lids",
-    "cheekSquintRight": "87-155 deg, 0-8 triangles in the lids",
+    "eyeLookDownRight": "56-175 deg, 0-3 triangles at the corners",
+    "eyeSquintLeft": "144-176 deg, 2-9 triangles at the corners",
+    "eyeSquintRight": "128-168 deg, 1-27 triangles at the corners",
+    "eyeWideLeft": "71-179 deg, 0-4 triangles at the corners",
+    "eyeWideRight": "61-131 deg, 0-1 triangle at the corners",
+    "cheekSquintLeft": "55-170 deg, 0-2 triangles in the lids",
+    "cheekSquintRight": "31-150 deg, 0-1 triangle in the lids",
     "jawLeft": "97-118 deg, 1 triangle of the upper lip inside the mouth corner",
     "jawRight": "94-113 deg, 1-2 triangles of the upper lip inside the mouth corners",
     "jawOpen": "93-147 deg, 1-9 triangles of the lips inside the left mouth corner",
     "mouthClose": "posed with jawOpen: 52-101 deg, 0-6 triangles at the mouth corner",
-    "joy": "128-165 deg, 2-8 triangles at the eyes' corners (its eye and cheek squints)",
-    "sadness": "141-151 deg, 1-4 triangles at the eyes' corners",
-    "anger": "74-118 deg, 0-3 triangles at the eyes' corners",
-    "fear": "72-149 deg, 0-2 triangles at the eyes' corners",
-    "disgust": "139-164 deg, 4-10 triangles at the eyes' corners",
-    "blink": "177-179 deg, 49-128 triangles at the eyes' corners",
-    "viseme_aa": "59-100 deg, 0-2 triangles inside the left mouth corner",
+    "joy": "61-165 deg, 0-3 triangles at the eyes' corners (its eye and cheek squints)",
+    "sadness": "141-152 deg, 1-4 triangles at the eyes' corners",
+    "anger": "41-118 deg, 0-2 triangles at the eyes' corners",
+    "fear": "62-158 deg, 0-3 triangles at the eyes' corners",
+    "disgust": "64-164 deg, 0-4 triangles at the eyes' corners",
+    "blink": "177-179 deg, 34-44 triangles at the eyes' corners, most at the inner ones",
+    "viseme_aa": "58-96 deg, 0-1 triangle inside the left mouth corner",
     "viseme_O": "45-121 deg, 0-1 triangle inside the left mouth corner",
 }
 #: A triangle folds over when its normal turns past 90 degrees; no shape turns skin that
@@ -1166,12 +1165,12 @@ def _clip_frames(model: facesdk.FaceModel, name: str) -> Iterator[Array]:
 #: lid shapes; see the fold test).
 CLIP_FOLDS_MEASURED = {
     # The first frame that folds, and how: the lids' corners as they blink or squint.
-    "joy": "frame 14: 128 deg, 3 triangles",
-    "sadness": "frame 23: 109 deg, 2 triangles",
-    "anger": "frame 12: 94 deg, 1 triangle",
-    "fear": "frame 43: 174 deg, 19 triangles (the blink)",
-    "disgust": "frame 13: 113 deg, 2 triangles",
-    "surprise": "frame 38: 176 deg, 49 triangles (the blink)",
+    "joy": "frame 14: 130 deg, 2 triangles",
+    "sadness": "frame 23: 112 deg, 2 triangles",
+    "anger": "frame 12: 92 deg, 1 triangle",
+    "fear": "frame 43: 174 deg, 12 triangles (the blink)",
+    "disgust": "frame 13: 116 deg, 2 triangles",
+    "surprise": "frame 38: 176 deg, 28 triangles (the blink)",
 }
 
 

@@ -40,6 +40,9 @@ SMOOTHING = (20, 0.5)
 #: A lid turns fully within this far (mm) of its eyeball's surface, and fades out over
 #: this much farther (toward the brow and the cheek).
 LID_FULL_MM, LID_FADE_MM = 1.5, 16.0
+#: Skin beyond a lid's margin follows it less and less over this much elevation
+#: (degrees from the eyeball's centre).
+LID_BEYOND_FADE_DEG = 40.0
 #: How far from the mouth line (mm) the lips give way where a shape presses them into
 #: each other.
 CONTACT_BAND_MM = 6.0
@@ -101,6 +104,18 @@ def _rotate_each(rel: Array, cross: Array, along: Array, degrees: Array) -> Arra
     return out
 
 
+def _ending(
+    margin: tuple[Array, Array], az: float, el: float, toward: float
+) -> tuple[Array, Array]:
+    """A margin's samples (azimuth-sorted) up to a corner at (``az``, ``el``) on its
+    ``toward`` side (-1: smaller azimuths), the corner included."""
+    a, e = margin
+    keep = (a - az) * toward < 0
+    a, e = np.append(a[keep], az), np.append(e[keep], el)
+    order = np.argsort(a)
+    return a[order], e[order]
+
+
 @dataclass(frozen=True)
 class _LidProfile:
     """One eye's opening, as the lids' margins' elevation (degrees, from the eyeball's
@@ -140,8 +155,8 @@ class _LidGeometry:
     opening: Array
     fade: Array
     band: NDArray[np.bool_]
-    beyond_upper: NDArray[np.bool_]
-    beyond_lower: NDArray[np.bool_]
+    beyond_upper: Array
+    beyond_lower: Array
     on_ball: NDArray[np.bool_]
     m: Array
     reach: Array
@@ -229,10 +244,11 @@ class _Context:
             runs[k] = (max(top - 1, 0), min(bottom + 1, n_rows - 1))
         if len(runs) < 2:
             raise ExpressionError(f"model: the {side} eye has no opening between its lids")
-        up, down = [], []
+        up, down, corner = [], [], []
         ordered = sorted(runs)
         for wanted in (ordered[0] - 1, *ordered, ordered[-1] + 1):
             k = min(max(wanted, 0), len(columns) - 1)
+            corner.append(k not in runs)
             if k in runs:
                 top, bottom = runs[k]
             else:
@@ -247,11 +263,21 @@ class _Context:
         az_u, el_u, _ = self._spherical(g[np.array(up)], centre)
         az_d, el_d, _ = self._spherical(g[np.array(down)], centre)
         # Each margin by its own vertices' azimuths: a skin column is not a meridian of
-        # the eyeball, so a lid point must meet the other lid at its own azimuth. The
-        # margins are smoothed along the lid (not at the corners, where they meet): one
-        # skin column's step must not become a notch in the closing lid.
-        ou, od = np.argsort(az_u), np.argsort(az_d)
-        return _LidProfile(centre, r_mm, (az_u[ou], el_u[ou]), (az_d[od], el_d[od]))
+        # the eyeball, so a lid point must meet the other lid at its own azimuth.
+        upper, lower = (az_u[1:-1], el_u[1:-1]), (az_d[1:-1], el_d[1:-1])
+        middle = float(np.median(np.concatenate([upper[0], lower[0]])))
+        for i, toward in ((0, -1.0), (len(up) - 1, 1.0)):
+            # A corner (where the grid has a column beyond the opening; else the margins
+            # end at the last column's vertices, still apart): both margins end where
+            # the lids meet there, and a margin vertex of a neighbouring column that
+            # lies beyond it in azimuth is left out, or the lid would open past its
+            # corner and shear the skin there as it closes.
+            at_az = 0.5 * (az_u[i] + az_d[i])
+            if corner[i] and (at_az - middle) * toward > 0:
+                at_el = 0.5 * (el_u[i] + el_d[i])
+                upper = _ending(upper, at_az, at_el, toward)
+                lower = _ending(lower, at_az, at_el, toward)
+        return _LidProfile(centre, r_mm, upper, lower)
 
     def _spherical(self, points: Array, centre: Array) -> tuple[Array, Array, Array]:
         """Azimuth (toward +x), elevation (toward +y), both in degrees, and distance (mm)
@@ -294,8 +320,8 @@ class _Context:
                 opening=opening,
                 fade=fade,
                 band=(el > bl) & (el < bu),  # between the margins' elevations
-                beyond_upper=el >= bu,
-                beyond_lower=el <= bl,
+                beyond_upper=el - bu,
+                beyond_lower=bl - el,
                 on_ball=rho < prof.radius_mm,
                 m=np.where(opening > 0, (el - bl) / np.maximum(opening, 1e-9), 0.0),
                 # The lid's own skin, on the eyeball, turns fully; skin farther out
@@ -331,7 +357,10 @@ class _Context:
             in_band = np.where(on_ball, 0.0, side * reach)
         else:
             in_band = side * np.where(on_ball, 1.0, reach)
-        w = np.where(geo.band, in_band, np.where(beyond, reach, 0.0)) * geo.fade
+        # Closing, the skin beyond the margin follows it less the farther it is from it,
+        # toward the brow or the cheek (opening wider, the margin pushes it all).
+        follow = reach * (smooth_weight(beyond / LID_BEYOND_FADE_DEG) if lid.close > 0 else 1.0)
+        w = np.where(geo.band, in_band, np.where(beyond >= 0, follow, 0.0)) * geo.fade
         angles = sign * lid.close * geo.opening * w
         # Each point turns along its own meridian of the eyeball, so its elevation
         # changes by exactly the angle, at the eye's corners as in its middle.
