@@ -617,8 +617,9 @@ def _blink_case(who: str) -> Any:
     if who != "scan":
         return who
     reason = (
-        "blink=1 on the scan leaves the left eye open at its inner corner: 106 eyeball "
-        "pixels of 0.125 mm in a front view, a gap 1.6 mm tall"
+        "blink=1 on the scan leaves the left eye open at its inner corner: 121 eyeball "
+        "pixels of 0.125 mm in a front view, a gap 1.75 mm tall (the right eye: 19 pixels, "
+        "0.625 mm)"
     )
     return pytest.param(who, marks=pytest.mark.xfail(strict=True, reason=reason))
 
@@ -886,26 +887,26 @@ FLIPS_MEASURED = {
     # The lids' folds are at the eyes' corners (the canthi), where the opening the lids
     # close narrows to nothing within a few degrees of azimuth and the skin there
     # shears; the skin behind the eyeballs, which nothing sees, is not counted.
-    "eyeBlinkLeft": "169-179 deg, 16-25 triangles at the eye's corners, most at the inner one",
-    "eyeBlinkRight": "163-178 deg, 15-21 triangles at the eye's corners, most at the inner one",
+    "eyeBlinkLeft": "169-179 deg, 25-40 triangles at the eye's corners",
+    "eyeBlinkRight": "163-178 deg, 15-46 triangles at the eye's corners",
     "eyeLookDownLeft": "170-179 deg, 1-4 triangles at the corners",
-    "eyeLookDownRight": "56-175 deg, 0-3 triangles at the corners",
-    "eyeSquintLeft": "144-176 deg, 2-9 triangles at the corners",
-    "eyeSquintRight": "128-168 deg, 1-27 triangles at the corners",
+    "eyeLookDownRight": "53-175 deg, 0-3 triangles at the corners",
+    "eyeSquintLeft": "144-176 deg, 2-8 triangles at the corners",
+    "eyeSquintRight": "128-168 deg, 1-33 triangles at the corners",
     "eyeWideLeft": "71-179 deg, 0-4 triangles at the corners",
     "eyeWideRight": "61-131 deg, 0-1 triangle at the corners",
-    "cheekSquintLeft": "55-170 deg, 0-2 triangles in the lids",
-    "cheekSquintRight": "31-150 deg, 0-1 triangle in the lids",
+    "cheekSquintLeft": "51-170 deg, 0-2 triangles in the lids",
+    "cheekSquintRight": "29-150 deg, 0-1 triangle in the lids",
     "jawLeft": "97-118 deg, 1 triangle of the upper lip inside the mouth corner",
     "jawRight": "94-113 deg, 1-2 triangles of the upper lip inside the mouth corners",
     "jawOpen": "93-147 deg, 1-9 triangles of the lips inside the left mouth corner",
     "mouthClose": "posed with jawOpen: 52-101 deg, 0-6 triangles at the mouth corner",
-    "joy": "61-165 deg, 0-3 triangles at the eyes' corners (its eye and cheek squints)",
+    "joy": "57-165 deg, 0-3 triangles at the eyes' corners (its eye and cheek squints)",
     "sadness": "141-152 deg, 1-4 triangles at the eyes' corners",
-    "anger": "41-118 deg, 0-2 triangles at the eyes' corners",
-    "fear": "62-158 deg, 0-3 triangles at the eyes' corners",
-    "disgust": "64-164 deg, 0-4 triangles at the eyes' corners",
-    "blink": "177-179 deg, 34-44 triangles at the eyes' corners, most at the inner ones",
+    "anger": "40-118 deg, 0-2 triangles at the eyes' corners",
+    "fear": "62-157 deg, 0-3 triangles at the eyes' corners",
+    "disgust": "60-164 deg, 0-4 triangles at the eyes' corners",
+    "blink": "177-179 deg, 40-86 triangles at the eyes' corners",
     "viseme_aa": "58-96 deg, 0-1 triangle inside the left mouth corner",
     "viseme_O": "45-121 deg, 0-1 triangle inside the left mouth corner",
 }
@@ -1166,11 +1167,11 @@ def _clip_frames(model: facesdk.FaceModel, name: str) -> Iterator[Array]:
 CLIP_FOLDS_MEASURED = {
     # The first frame that folds, and how: the lids' corners as they blink or squint.
     "joy": "frame 14: 130 deg, 2 triangles",
-    "sadness": "frame 23: 112 deg, 2 triangles",
+    "sadness": "frame 23: 111 deg, 2 triangles",
     "anger": "frame 12: 92 deg, 1 triangle",
-    "fear": "frame 43: 174 deg, 12 triangles (the blink)",
+    "fear": "frame 43: 174 deg, 10 triangles (the blink)",
     "disgust": "frame 13: 116 deg, 2 triangles",
-    "surprise": "frame 38: 176 deg, 28 triangles (the blink)",
+    "surprise": "frame 38: 176 deg, 40 triangles (the blink)",
 }
 
 

@@ -40,9 +40,6 @@ SMOOTHING = (20, 0.5)
 #: A lid turns fully within this far (mm) of its eyeball's surface, and fades out over
 #: this much farther (toward the brow and the cheek).
 LID_FULL_MM, LID_FADE_MM = 1.5, 16.0
-#: Skin beyond a lid's margin follows it less and less over this much elevation
-#: (degrees from the eyeball's centre).
-LID_BEYOND_FADE_DEG = 40.0
 #: How far from the mouth line (mm) the lips give way where a shape presses them into
 #: each other.
 CONTACT_BAND_MM = 6.0
@@ -155,8 +152,8 @@ class _LidGeometry:
     opening: Array
     fade: Array
     band: NDArray[np.bool_]
-    beyond_upper: Array
-    beyond_lower: Array
+    beyond_upper: NDArray[np.bool_]
+    beyond_lower: NDArray[np.bool_]
     on_ball: NDArray[np.bool_]
     m: Array
     reach: Array
@@ -320,8 +317,8 @@ class _Context:
                 opening=opening,
                 fade=fade,
                 band=(el > bl) & (el < bu),  # between the margins' elevations
-                beyond_upper=el - bu,
-                beyond_lower=bl - el,
+                beyond_upper=el >= bu,
+                beyond_lower=el <= bl,
                 on_ball=rho < prof.radius_mm,
                 m=np.where(opening > 0, (el - bl) / np.maximum(opening, 1e-9), 0.0),
                 # The lid's own skin, on the eyeball, turns fully; skin farther out
@@ -357,10 +354,7 @@ class _Context:
             in_band = np.where(on_ball, 0.0, side * reach)
         else:
             in_band = side * np.where(on_ball, 1.0, reach)
-        # Closing, the skin beyond the margin follows it less the farther it is from it,
-        # toward the brow or the cheek (opening wider, the margin pushes it all).
-        follow = reach * (smooth_weight(beyond / LID_BEYOND_FADE_DEG) if lid.close > 0 else 1.0)
-        w = np.where(geo.band, in_band, np.where(beyond >= 0, follow, 0.0)) * geo.fade
+        w = np.where(geo.band, in_band, np.where(beyond, reach, 0.0)) * geo.fade
         angles = sign * lid.close * geo.opening * w
         # Each point turns along its own meridian of the eyeball, so its elevation
         # changes by exactly the angle, at the eye's corners as in its middle.
