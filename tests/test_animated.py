@@ -722,12 +722,15 @@ def test_load_model_gives_the_model_back(face: Glb, model: FaceModel, loaded: Fa
     morph_err = np.abs(loaded.morphs.skin - model.morphs.skin).max()
     assert morph_err <= tol
     # The attachment, recomputed from the rig data, keeps the lips to their sides: only
-    # lip nodes at the mouth's cut fall back (as in adapt), and the control mesh as
-    # loaded gives the skin back.
+    # lip nodes at the mouth's cut fall back (as in adapt) and nodes that lie on the
+    # control mesh, within a grid step of it in the built model (the quantized skin
+    # can leave them just outside every triangle's normal field), and the control mesh
+    # as loaded gives the skin back.
     a, b = model.attachment, loaded.attachment
     assert loaded.attach_sides is not None and model.attach_sides is not None
     np.testing.assert_array_equal(loaded.attach_sides[0], model.attach_sides[0])
-    assert (loaded.attach_sides[0][b.fallback] > 0).all()
+    on_mesh = np.abs(np.asarray(a.distance, np.float64)) <= face.step()
+    assert ((loaded.attach_sides[0] > 0) | on_mesh)[b.fallback].all()
     same = float((a.triangle == b.triangle).mean())
     # (a node that falls back is off its triangle's normal field: it comes back within
     # tens of µm, in the built model too)

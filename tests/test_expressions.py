@@ -617,8 +617,8 @@ def _blink_case(who: str) -> Any:
     if who != "scan":
         return who
     reason = (
-        "blink=1 on the scan leaves the left eye open at its inner corner: 121 eyeball "
-        "pixels of 0.125 mm in a front view, a gap 1.75 mm tall (the right eye: 19 pixels, "
+        "blink=1 on the scan leaves the left eye open at its inner corner: 137 eyeball "
+        "pixels of 0.125 mm in a front view, a gap 2.25 mm tall (the right eye: 19 pixels, "
         "0.625 mm)"
     )
     return pytest.param(who, marks=pytest.mark.xfail(strict=True, reason=reason))
@@ -811,38 +811,17 @@ def test_mirrored_pairs_mirror_on_the_control_mesh_and_the_parts(
 
 
 #: Measured on the generic head (RMS error over the moving skin / RMS motion, and the
-#: worst vertex): the mouth, brow, cheek and nose shapes do not mirror on the skin,
-#: though their control motions do (above). Their smoothing (facesdk-rig's
-#: ``Smoothing``, 20 passes of neighbour averaging) runs over a triangulation that is
-#: not mirror-symmetric (0.6 % of the skin's triangles have a mirror twin), and it
-#: spreads each motion differently on the two sides: with ``smoothing=(0, 0.5)`` the
-#: same errors are 1-7 %.
+#: worst vertex). The skin's triangulation is mirror-symmetric, so its smoothing
+#: (facesdk-rig's ``Smoothing``, 20 passes of neighbour averaging) spreads each motion
+#: alike on the two sides, and the other shapes mirror to 0.1-1.8 %; the control mesh's
+#: triangles are not mirror twins (with ``smoothing=(0, 0.5)``, mouthSmile, mouthFrown,
+#: browDown, jawOpen and cheekPuff differ by 2-5 %), which leaves these over the bound:
+#: one whose motion is small, and the jaw's two at a few vertices inside the mouth's
+#: corners.
 SKIN_MIRROR_MEASURED = {
-    "jawLeft": "5.1 %, 0.94 mm",
-    "mouthLeft": "6.8 %, 0.88 mm",
-    "mouthSmileLeft": "23.0 %, 1.10 mm",
-    "mouthFrownLeft": "26.1 %, 0.61 mm",
-    "mouthDimpleLeft": "31.2 %, 0.49 mm",
-    "mouthStretchLeft": "28.0 %, 0.87 mm",
-    "mouthPressLeft": "29.9 %, 0.17 mm",
-    "mouthLowerDownLeft": "20.3 %, 0.96 mm",
-    "mouthUpperUpLeft": "19.4 %, 0.98 mm",
-    "browDownLeft": "13.8 %, 0.49 mm",
-    "browOuterUpLeft": "9.0 %, 0.76 mm",
-    "cheekSquintLeft": "3.6 %, 0.50 mm",
-    "noseSneerLeft": "26.2 %, 0.38 mm",
-    "jawForward": "5.1 %, 0.81 mm",
-    "jawOpen": "4.6 %, 4.43 mm",
-    "mouthClose": "7.6 %, 4.39 mm",
-    "mouthFunnel": "16.2 %, 0.87 mm",
-    "mouthPucker": "16.2 %, 1.09 mm",
-    "mouthRollLower": "14.3 %, 0.46 mm",
-    "mouthRollUpper": "13.3 %, 0.95 mm",
-    "mouthShrugLower": "11.4 %, 0.39 mm",
-    "mouthShrugUpper": "11.8 %, 0.45 mm",
-    "browInnerUp": "6.6 %, 0.55 mm",
-    "cheekPuff": "13.8 %, 0.68 mm",
-    "tongueOut": "4.6 %, 1.43 mm",
+    "mouthPressLeft": "2.8 %, 0.02 mm",
+    "jawOpen": "0.2 %, 0.35 mm",
+    "mouthClose": "0.3 %, 0.33 mm",
 }
 
 
@@ -852,8 +831,8 @@ def _skin_mirror_case(left: str, right: str) -> Any:
         return pytest.param(left, right)
     reason = (
         f"{left}/{right} on the symmetric generic head: the skin's motions differ by "
-        f"{measured} (RMS error / RMS motion, worst vertex), > 2 %; smoothing over an "
-        "asymmetric triangulation"
+        f"{measured} (RMS error / RMS motion, worst vertex), > 2 %; the control mesh's "
+        "triangulation is not mirror-symmetric"
     )
     return pytest.param(left, right, marks=pytest.mark.xfail(strict=True, reason=reason))
 
@@ -887,28 +866,29 @@ FLIPS_MEASURED = {
     # The lids' folds are at the eyes' corners (the canthi), where the opening the lids
     # close narrows to nothing within a few degrees of azimuth and the skin there
     # shears; the skin behind the eyeballs, which nothing sees, is not counted.
-    "eyeBlinkLeft": "169-179 deg, 25-40 triangles at the eye's corners",
+    "eyeBlinkLeft": "163-179 deg, 18-37 triangles at the eye's corners",
     "eyeBlinkRight": "163-178 deg, 15-46 triangles at the eye's corners",
-    "eyeLookDownLeft": "170-179 deg, 1-4 triangles at the corners",
+    "eyeLookDownLeft": "53-179 deg, 0-4 triangles at the corners",
     "eyeLookDownRight": "53-175 deg, 0-3 triangles at the corners",
-    "eyeSquintLeft": "144-176 deg, 2-8 triangles at the corners",
-    "eyeSquintRight": "128-168 deg, 1-33 triangles at the corners",
-    "eyeWideLeft": "71-179 deg, 0-4 triangles at the corners",
+    "eyeLookUpLeft": "45-155 deg, 0-1 triangle above the eye on one face",
+    "eyeSquintLeft": "146-172 deg, 2-8 triangles at the corners",
+    "eyeSquintRight": "128-168 deg, 1-32 triangles at the corners",
+    "eyeWideLeft": "61-178 deg, 0-6 triangles at the corners",
     "eyeWideRight": "61-131 deg, 0-1 triangle at the corners",
-    "cheekSquintLeft": "51-170 deg, 0-2 triangles in the lids",
-    "cheekSquintRight": "29-150 deg, 0-1 triangle in the lids",
-    "jawLeft": "97-118 deg, 1 triangle of the upper lip inside the mouth corner",
-    "jawRight": "94-113 deg, 1-2 triangles of the upper lip inside the mouth corners",
-    "jawOpen": "93-147 deg, 1-9 triangles of the lips inside the left mouth corner",
-    "mouthClose": "posed with jawOpen: 52-101 deg, 0-6 triangles at the mouth corner",
-    "joy": "57-165 deg, 0-3 triangles at the eyes' corners (its eye and cheek squints)",
-    "sadness": "141-152 deg, 1-4 triangles at the eyes' corners",
-    "anger": "40-118 deg, 0-2 triangles at the eyes' corners",
-    "fear": "62-157 deg, 0-3 triangles at the eyes' corners",
-    "disgust": "60-164 deg, 0-4 triangles at the eyes' corners",
-    "blink": "177-179 deg, 40-86 triangles at the eyes' corners",
-    "viseme_aa": "58-96 deg, 0-1 triangle inside the left mouth corner",
-    "viseme_O": "45-121 deg, 0-1 triangle inside the left mouth corner",
+    "cheekSquintLeft": "30-168 deg, 0-2 triangles in the lids",
+    "cheekSquintRight": "28-150 deg, 0-1 triangle in the lids",
+    "jawLeft": "88-101 deg, 0-1 triangle of the upper lip inside the mouth corner",
+    "jawRight": "90-102 deg, 1 triangle of the upper lip inside the mouth corner",
+    # Under the chin, at the midline: the skin there bunches up as the jaw turns.
+    "jawOpen": "98-176 deg, 2-15 triangles under the chin at the midline",
+    "mouthClose": "posed with jawOpen: 90-161 deg, 0-9 triangles under the chin",
+    "joy": "48-164 deg, 0-4 triangles at the eyes' corners (its eye and cheek squints)",
+    "sadness": "42-131 deg, 0-3 triangles at the eyes' corners",
+    "anger": "30-132 deg, 0-2 triangles at the eyes' corners",
+    "fear": "52-171 deg, 0-3 triangles at the eyes' corners",
+    "disgust": "38-163 deg, 0-4 triangles at the eyes' corners",
+    "surprise": "61-93 deg, 0-1 triangle above the left eye on one face",
+    "blink": "163-179 deg, 33-83 triangles at the eyes' corners",
 }
 #: A triangle folds over when its normal turns past 90 degrees; no shape turns skin that
 #: far by design (the jaw turns 28 degrees, a closing lid about its opening's 60). The
@@ -1166,12 +1146,12 @@ def _clip_frames(model: facesdk.FaceModel, name: str) -> Iterator[Array]:
 #: lid shapes; see the fold test).
 CLIP_FOLDS_MEASURED = {
     # The first frame that folds, and how: the lids' corners as they blink or squint.
-    "joy": "frame 14: 130 deg, 2 triangles",
-    "sadness": "frame 23: 111 deg, 2 triangles",
-    "anger": "frame 12: 92 deg, 1 triangle",
-    "fear": "frame 43: 174 deg, 10 triangles (the blink)",
-    "disgust": "frame 13: 116 deg, 2 triangles",
-    "surprise": "frame 38: 176 deg, 40 triangles (the blink)",
+    "joy": "frame 14: 138 deg, 2 triangles",
+    "sadness": "frame 23: 98 deg, 1 triangle",
+    "anger": "frame 12: 114 deg, 1 triangle",
+    "fear": "frame 10: 166 deg, 2 triangles",
+    "disgust": "frame 13: 131 deg, 2 triangles",
+    "surprise": "frame 38: 176 deg, 39 triangles (the blink)",
 }
 
 

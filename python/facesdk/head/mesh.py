@@ -204,7 +204,7 @@ def _surface(
     fine_step: float = 0.0,
 ) -> tuple[Array, NDArray[np.int64], Array, NDArray[np.int64]]:
     """Vertices (mm), faces, UVs and the seam of a sampled surface with its two caps."""
-    d, _, _, uv = _grid(
+    d, _, phi, uv = _grid(
         n_phi, n_theta, phi_extra=phi_extra, theta_extra=theta_extra, fine_step=fine_step
     )
     rows, cols = d.shape[:2]
@@ -215,9 +215,15 @@ def _surface(
     faces = []
     a, b = idx[:-1, :-1], idx[:-1, 1:]
     c, e = idx[1:, :-1], idx[1:, 1:]
-    # Counter-clockwise seen from outside: θ grows downward, φ grows toward +X.
-    faces.append(np.stack([a, c, b], -1).reshape(-1, 3))
-    faces.append(np.stack([b, c, e], -1).reshape(-1, 3))
+    # Counter-clockwise seen from outside: θ grows downward, φ grows toward +X. Each
+    # quad is split along the diagonal that its mirror image across the midline (φ = 0)
+    # is split along mirrored, so the skin's triangulation is mirror-symmetric and so
+    # is everything computed over its edges (the expressions' smoothing).
+    mirrored = (phi[:-1, :-1] >= 0.0)[..., None]
+    first = np.where(mirrored, np.stack([a, c, e], -1), np.stack([a, c, b], -1))
+    second = np.where(mirrored, np.stack([a, e, b], -1), np.stack([b, c, e], -1))
+    faces.append(first.reshape(-1, 3))
+    faces.append(second.reshape(-1, 3))
     # Crown: a fan to one vertex on the axis.
     crown = shape.points(np.array([[0.0, 1.0, 0.0]]))
     top = rows * cols
