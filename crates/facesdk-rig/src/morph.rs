@@ -255,7 +255,6 @@ fn smooth(
     up: Vec3,
     s: Smoothing,
 ) {
-    let skipped = |i: usize| skip.get(i).copied().unwrap_or(false);
     let mut region = active(d, topo, skip, s.iterations);
     if region.is_empty() {
         return;
@@ -272,33 +271,61 @@ fn smooth(
         .collect();
     let mut next: Vec<Vec3> = region.iter().map(|&i| d[i as usize]).collect();
     for &upto in &reach {
-        let region = &region[..upto];
-        for (out, &i) in next.iter_mut().zip(region) {
-            let own = d[i as usize];
-            let mut sum = Vec3::ZERO;
-            let mut count = 0u32;
-            for &j in topo.neighbours.of(i as usize) {
-                if !skipped(j as usize) {
-                    sum += d[j as usize];
-                    count += 1;
-                }
-            }
-            *out = if count == 0 {
-                own
-            } else {
-                own + (sum / count as f32 - own) * s.strength
-            };
-        }
-        for (&i, v) in region.iter().zip(&next) {
-            d[i as usize] = *v;
-        }
-        for &[a, b] in welds {
-            let both = 0.5 * (d[a as usize] + d[b as usize]);
-            d[a as usize] = both;
-            d[b as usize] = both;
-        }
-        hold_contact(d, contacts, up);
+        pass(
+            d,
+            topo,
+            &region[..upto],
+            &mut next,
+            skip,
+            welds,
+            contacts,
+            up,
+            s.strength,
+        );
     }
+}
+
+/// One smoothing pass over `region` (each vertex toward its neighbours' mean, from the
+/// values before the pass; `next` is scratch at least as long), then the welds'
+/// averages and the contacts.
+#[allow(clippy::too_many_arguments)]
+fn pass(
+    d: &mut [Vec3],
+    topo: &Topology,
+    region: &[u32],
+    next: &mut [Vec3],
+    skip: &[bool],
+    welds: &[[u32; 2]],
+    contacts: &[[u32; 2]],
+    up: Vec3,
+    strength: f32,
+) {
+    let skipped = |i: usize| skip.get(i).copied().unwrap_or(false);
+    for (out, &i) in next.iter_mut().zip(region) {
+        let own = d[i as usize];
+        let mut sum = Vec3::ZERO;
+        let mut count = 0u32;
+        for &j in topo.neighbours.of(i as usize) {
+            if !skipped(j as usize) {
+                sum += d[j as usize];
+                count += 1;
+            }
+        }
+        *out = if count == 0 {
+            own
+        } else {
+            own + (sum / count as f32 - own) * strength
+        };
+    }
+    for (&i, v) in region.iter().zip(next.iter()) {
+        d[i as usize] = *v;
+    }
+    for &[a, b] in welds {
+        let both = 0.5 * (d[a as usize] + d[b as usize]);
+        d[a as usize] = both;
+        d[b as usize] = both;
+    }
+    hold_contact(d, contacts, up);
 }
 
 /// The normal change of every vertex of a triangle that moved (and of its weld
@@ -813,30 +840,17 @@ mod tests {
         let region = active(d, topo, skip, s.iterations);
         let mut next = vec![Vec3::ZERO; region.len()];
         for _ in 0..s.iterations {
-            for (out, &i) in next.iter_mut().zip(&region) {
-                let own = d[i as usize];
-                let (mut sum, mut count) = (Vec3::ZERO, 0u32);
-                for &j in topo.neighbours.of(i as usize) {
-                    if !skip[j as usize] {
-                        sum += d[j as usize];
-                        count += 1;
-                    }
-                }
-                *out = if count == 0 {
-                    own
-                } else {
-                    own + (sum / count as f32 - own) * s.strength
-                };
-            }
-            for (&i, v) in region.iter().zip(&next) {
-                d[i as usize] = *v;
-            }
-            for &[a, b] in welds {
-                let both = 0.5 * (d[a as usize] + d[b as usize]);
-                d[a as usize] = both;
-                d[b as usize] = both;
-            }
-            hold_contact(d, contacts, Vec3::Y);
+            pass(
+                d,
+                topo,
+                &region,
+                &mut next,
+                skip,
+                welds,
+                contacts,
+                Vec3::Y,
+                s.strength,
+            );
         }
     }
 
