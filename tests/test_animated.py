@@ -751,9 +751,10 @@ def test_load_model_gives_the_model_back(face: Glb, model: FaceModel, loaded: Fa
 @pytest.mark.xfail(
     strict=True,
     reason="load_model's attachment, recomputed on the quantized skin of face.glb, has 39 "
-    "fallback nodes where the built model has 20 (24 lip nodes at the mouth's cut, within "
-    "0.03 mm of the control mesh, fall back that did not, 5 no longer do), and only 58 % of the "
-    "nodes keep their control triangle; from a float file (quantize=False) it is identical",
+    "fallback nodes where the built model has 20 (23 lip nodes at the mouth's cut, within "
+    "0.022 mm of the control mesh, fall back that did not, 4 no longer do), and only 58 % of "
+    "the nodes keep their control triangle; from a float file (quantize=False) the same 20 "
+    "fall back and all but 2 nodes keep their triangle",
 )
 def test_the_recomputed_attachment_falls_back_no_more_than_the_built(
     model: FaceModel, loaded: FaceModel
