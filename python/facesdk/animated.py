@@ -161,7 +161,7 @@ def _rows(targets: NDArray[np.float32], keep: NDArray[np.int64]) -> NDArray[np.f
 
 
 def _sub(values: NDArray[Any], keep: NDArray[np.int64]) -> NDArray[Any]:
-    return np.ascontiguousarray(values[..., keep, :] if values.ndim == 3 else values[keep])
+    return np.ascontiguousarray(values[keep])
 
 
 def _part_primitives(

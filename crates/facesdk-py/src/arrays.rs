@@ -54,6 +54,26 @@ where
     Ok(bytemuck::cast_slice(flat))
 }
 
+/// A (T, n, 3) array as its shape and its rows (T · n of them).
+pub(crate) fn row_sets<'a>(
+    array: &'a PyReadonlyArray3<'_, f32>,
+    name: &str,
+    domain: Domain,
+) -> PyResult<(&'a [usize], &'a [[f32; 3]])> {
+    let shape = array.shape();
+    if shape[2] != 3 {
+        return Err(Failure::new(
+            domain,
+            format!("{name}: expected shape (T, n, 3), got {shape:?}"),
+        )
+        .into());
+    }
+    let flat = array
+        .as_slice()
+        .map_err(|_| Failure::new(domain, format!("{name}: must be C-contiguous")))?;
+    Ok((shape, bytemuck::cast_slice(flat)))
+}
+
 /// A 1-D array as a slice.
 pub(crate) fn flat1<'a, T: numpy::Element>(
     array: &'a PyReadonlyArray1<'_, T>,

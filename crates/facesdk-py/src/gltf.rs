@@ -4,7 +4,6 @@
 
 use numpy::{
     PyArray1, PyArray2, PyArrayMethods, PyReadonlyArray1, PyReadonlyArray2, PyUntypedArray,
-    PyUntypedArrayMethods,
 };
 use pyo3::prelude::*;
 use pyo3::types::PyBytes;
@@ -559,24 +558,6 @@ pub(crate) fn simplify_mesh(
     })
 }
 
-/// A (T, n, 3) array of targets: its shape and its rows.
-fn target_rows<'a>(
-    targets: &'a numpy::PyReadonlyArray3<'_, f32>,
-) -> PyResult<(&'a [usize], &'a [[f32; 3]])> {
-    let shape = targets.shape();
-    if shape[2] != 3 {
-        return Err(Failure::new(
-            DOMAIN,
-            format!("targets: expected shape (T, n, 3), got {shape:?}"),
-        )
-        .into());
-    }
-    let flat = targets
-        .as_slice()
-        .map_err(|_| Failure::new(DOMAIN, "targets: must be C-contiguous"))?;
-    Ok((shape, bytemuck::cast_slice(flat)))
-}
-
 /// (T, len(keep), 3) the vertices `keep` of every target (T, n, 3), in parallel.
 #[pyfunction]
 pub(crate) fn gather_rows<'py>(
@@ -585,7 +566,7 @@ pub(crate) fn gather_rows<'py>(
     keep: numpy::PyReadonlyArray1<'py, u32>,
 ) -> PyResult<Bound<'py, numpy::PyArray3<f32>>> {
     guarded("gather_rows", || {
-        let (shape, flat) = target_rows(&targets)?;
+        let (shape, flat) = crate::arrays::row_sets(&targets, "targets", DOMAIN)?;
         let keep = flat1(&keep, "keep", DOMAIN)?;
         let out = numpy::PyArray3::<f32>::zeros(py, [shape[0], keep.len(), 3], false);
         {
@@ -608,7 +589,7 @@ pub(crate) fn moving_vertices<'py>(
     use numpy::IntoPyArray;
 
     guarded("moving_vertices", || {
-        let (shape, flat) = target_rows(&targets)?;
+        let (shape, flat) = crate::arrays::row_sets(&targets, "targets", DOMAIN)?;
         let moving = if shape[0] == 0 {
             vec![false; shape[1]]
         } else {

@@ -418,19 +418,16 @@ pub(crate) fn mix_rows<'py>(
         let weights = crate::arrays::flat2(&mix, "mix", DOMAIN)?;
         let mut out = Vec::with_capacity(bases.len());
         for (b, basis) in bases.iter().enumerate() {
-            let shape = basis.shape();
+            let (shape, flat) = crate::arrays::row_sets(basis, &format!("bases[{b}]"), DOMAIN)?;
+            let flat: &[Vec3] = bytemuck::cast_slice(flat);
             let (t, n) = (shape[0], shape[1]);
-            if shape[2] != 3 || m[1] != t {
+            if m[1] != t {
                 return Err(Failure::new(
                     DOMAIN,
                     format!("bases[{b}] {shape:?} and mix {m:?}: expected (T, n, 3) and (W, T)"),
                 )
                 .into());
             }
-            let flat: &[Vec3] =
-                bytemuck::cast_slice(basis.as_slice().map_err(|_| {
-                    Failure::new(DOMAIN, format!("bases[{b}]: must be C-contiguous"))
-                })?);
             let sums = PyArray3::<f32>::zeros(py, [m[0], n, 3], false);
             if t > 0 && n > 0 {
                 let rows: Vec<&[Vec3]> = flat.chunks(n).collect();

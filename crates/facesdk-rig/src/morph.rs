@@ -182,24 +182,10 @@ fn active(d: &[Vec3], topo: &Topology, skip: &[bool], rings: usize) -> Vec<u32> 
 /// [`smooth`]), up to `limit + 1` (farther: not reached in `limit` passes): 0 where the
 /// displacement is non-zero, one more per edge from a vertex that smoothing reads (not
 /// a skipped one), none across a weld or contact pair.
-fn levels(
-    d: &[Vec3],
-    topo: &Topology,
-    skip: &[bool],
-    welds: &[[u32; 2]],
-    contacts: &[[u32; 2]],
-    limit: usize,
-) -> Vec<u32> {
+fn levels(d: &[Vec3], topo: &Topology, skip: &[bool], partners: &Lists, limit: usize) -> Vec<u32> {
     let far = limit as u32 + 1;
     let mut level = vec![far; d.len()];
     let skipped = |i: usize| skip.get(i).copied().unwrap_or(false);
-    // Pairs that share values within a pass, both ways.
-    let mut pairs: Vec<(u32, u32)> = Vec::with_capacity(2 * (welds.len() + contacts.len()));
-    for &[a, b] in welds.iter().chain(contacts) {
-        pairs.push((a, b));
-        pairs.push((b, a));
-    }
-    let partners = Lists::from_pairs(d.len(), &pairs);
     let mut front: Vec<u32> = (0..d.len() as u32)
         .filter(|&i| d[i as usize] != Vec3::ZERO)
         .collect();
@@ -236,6 +222,30 @@ fn levels(
     level
 }
 
+/// Skin vertex pairs that share their values within a smoothing pass: the welds (one
+/// point of the surface) and, in a target that keeps the lips in contact, the contact
+/// pairs; and the same as each vertex's partners.
+struct Shared<'a> {
+    welds: &'a [[u32; 2]],
+    contacts: &'a [[u32; 2]],
+    partners: Lists,
+}
+
+impl<'a> Shared<'a> {
+    fn new(n: usize, welds: &'a [[u32; 2]], contacts: &'a [[u32; 2]]) -> Self {
+        let mut pairs = Vec::with_capacity(2 * (welds.len() + contacts.len()));
+        for &[a, b] in welds.iter().chain(contacts) {
+            pairs.push((a, b));
+            pairs.push((b, a));
+        }
+        Self {
+            welds,
+            contacts,
+            partners: Lists::from_pairs(n, &pairs),
+        }
+    }
+}
+
 fn hold_contact(d: &mut [Vec3], contacts: &[[u32; 2]], up: Vec3) {
     for &[a, b] in contacts {
         let gap = (d[a as usize] - d[b as usize]).dot(up);
@@ -249,9 +259,8 @@ fn hold_contact(d: &mut [Vec3], contacts: &[[u32; 2]], up: Vec3) {
 fn smooth(
     d: &mut [Vec3],
     topo: &Topology,
-    welds: &[[u32; 2]],
+    shared: &Shared<'_>,
     skip: &[bool],
-    contacts: &[[u32; 2]],
     up: Vec3,
     s: Smoothing,
 ) {
@@ -264,7 +273,7 @@ fn smooth(
     // for free, as those share their values within the pass); the rest of the region
     // is still zero with zero neighbours, and stays so. So pass k smooths a prefix of
     // the region ordered by that distance, with the same result as smoothing it all.
-    let level = levels(d, topo, skip, welds, contacts, s.iterations);
+    let level = levels(d, topo, skip, &shared.partners, s.iterations);
     region.sort_by_key(|&i| level[i as usize]);
     let reach: Vec<usize> = (0..s.iterations)
         .map(|k| region.partition_point(|&i| level[i as usize] as usize <= k + 1))
@@ -277,8 +286,8 @@ fn smooth(
             &region[..upto],
             &mut next,
             skip,
-            welds,
-            contacts,
+            shared.welds,
+            shared.contacts,
             up,
             s.strength,
         );
@@ -616,6 +625,8 @@ pub fn morph_targets(
     // do not change; the normals use the weld partners too.
     let topo = Topology::new(n, rig.skin_faces, rig.normal_welds);
     let local = Locality::new(rig)?;
+    let apart = Shared::new(n, rig.smooth_welds, &[]);
+    let in_contact = Shared::new(n, rig.smooth_welds, rig.contacts);
     displacements
         .par_iter()
         .enumerate()
@@ -633,13 +644,12 @@ pub fn morph_targets(
                 smooth(
                     &mut delta,
                     &topo,
-                    rig.smooth_welds,
-                    skips.get(k).copied().unwrap_or(&[]),
                     if contact.get(k).copied().unwrap_or(false) {
-                        rig.contacts
+                        &in_contact
                     } else {
-                        &[]
+                        &apart
                     },
+                    skips.get(k).copied().unwrap_or(&[]),
                     rig.up,
                     smoothing,
                 );
@@ -686,8 +696,9 @@ pub fn mix_targets(
     let nr: Vec<&[Vec3]> = targets.iter().map(|t| t.normals.as_slice()).collect();
     check_mix(targets.len(), n, mix, positions.len(), "positions")?;
     check_mix(targets.len(), n, mix, normals.len(), "normals")?;
-    mix_rows(&p, mix, positions)?;
-    mix_rows(&nr, mix, normals)
+    mix_into(&p, n, mix, positions);
+    mix_into(&nr, n, mix, normals);
+    Ok(())
 }
 
 fn check_mix(
@@ -696,7 +707,7 @@ fn check_mix(
     mix: &[f32],
     out: usize,
     what: &'static str,
-) -> Result<usize, RigError> {
+) -> Result<(), RigError> {
     let outputs = mix.len().checked_div(t).unwrap_or(0);
     if t == 0 || mix.len() != outputs * t {
         return Err(RigError::LengthMismatch {
@@ -712,7 +723,7 @@ fn check_mix(
             actual: out,
         });
     }
-    Ok(outputs)
+    Ok(())
 }
 
 /// Weighted sums of equally long rows of vectors (a basis of displacements), written
@@ -724,7 +735,6 @@ fn check_mix(
 /// [`RigError::LengthMismatch`] when the rows differ in length, or `mix` or `out` do
 /// not fit.
 pub fn mix_rows(rows: &[&[Vec3]], mix: &[f32], out: &mut [Vec3]) -> Result<(), RigError> {
-    let t = rows.len();
     let n = rows.first().map_or(0, |x| x.len());
     if let Some(bad) = rows.iter().find(|x| x.len() != n) {
         return Err(RigError::LengthMismatch {
@@ -733,12 +743,18 @@ pub fn mix_rows(rows: &[&[Vec3]], mix: &[f32], out: &mut [Vec3]) -> Result<(), R
             actual: bad.len(),
         });
     }
-    check_mix(t, n, mix, out.len(), "out")?;
+    check_mix(rows.len(), n, mix, out.len(), "out")?;
+    mix_into(rows, n, mix, out);
+    Ok(())
+}
+
+/// [`mix_rows`] once the lengths are known to fit.
+fn mix_into(rows: &[&[Vec3]], n: usize, mix: &[f32], out: &mut [Vec3]) {
     if n == 0 {
-        return Ok(());
+        return;
     }
     out.par_chunks_mut(n)
-        .zip(mix.par_chunks(t))
+        .zip(mix.par_chunks(rows.len()))
         .for_each(|(o, weights)| {
             let terms: Vec<(usize, f32)> = weights
                 .iter()
@@ -759,7 +775,6 @@ pub fn mix_rows(rows: &[&[Vec3]], mix: &[f32], out: &mut [Vec3]) -> Result<(), R
                 }
             }
         });
-    Ok(())
 }
 
 #[cfg(test)]
@@ -891,7 +906,8 @@ mod tests {
             },
         ] {
             let mut fast = d.clone();
-            smooth(&mut fast, &topo, &welds, &skip, &contacts, Vec3::Y, s);
+            let shared = Shared::new(n, &welds, &contacts);
+            smooth(&mut fast, &topo, &shared, &skip, Vec3::Y, s);
             let mut plain = d.clone();
             smooth_everywhere(&mut plain, &topo, &welds, &skip, &contacts, s);
             assert_eq!(fast, plain);

@@ -25,7 +25,7 @@ from .._arrays import require
 from ..errors import ExpressionError
 from ..head.mesh import vertex_normals
 from ..landmarks import LANDMARK_INDEX
-from .fields import FaceFrame, smooth_weight
+from .fields import FaceFrame, kept, smooth_weight
 from .library import Gaze, Library, Lid, Move, Oppose, Push, Rotate, Shape, default_library
 
 __all__ = ["SMOOTHING", "MorphSet", "morph_set"]
@@ -289,10 +289,9 @@ class _Context:
     def _lid_geometry(self, eye: str, points: Array) -> _LidGeometry | None:
         """Where ``points`` lie around one eye, as every lid of that eye needs it (kept
         per eye and read-only point set: an eye's lids share it)."""
-        key = (eye, id(points))
-        hit = self._lid_points.get(key)
-        if hit is not None and hit[0] is points:
-            return hit[1]
+        return kept(self._lid_points, (eye, id(points)), points, lambda: self._lid_at(eye, points))
+
+    def _lid_at(self, eye: str, points: Array) -> _LidGeometry | None:
         prof = self.lid_profile(eye)
         # Only points within the lid's reach of the eye move: the rest is zero.
         rho_all = np.linalg.norm(points - prof.centre, axis=1) / self.frame.unit
@@ -326,8 +325,6 @@ class _Context:
                 # as a lid does.
                 reach=smooth_weight((rho - prof.radius_mm - LID_FULL_MM) / LID_FADE_MM),
             )
-        if isinstance(points, np.ndarray) and not points.flags.writeable:
-            self._lid_points[key] = (points, geo)
         return geo
 
     def _lid_field(self, lid: Lid, points: Array) -> Array:

@@ -11,10 +11,10 @@ definition fits every face built from photos.
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from functools import cached_property
-from typing import Any
+from typing import Any, TypeVar
 
 import numpy as np
 from numpy.typing import NDArray
@@ -27,6 +27,7 @@ from ..reconstruction import head_frame
 __all__ = ["FaceFrame", "Point", "Region", "smooth_weight"]
 
 Array = NDArray[np.float64]
+T = TypeVar("T")
 MM = 1e-3
 #: The inter-pupillary distance the definitions are written for (mm).
 REFERENCE_IPD_MM = 63.0
@@ -34,6 +35,20 @@ REFERENCE_IPD_MM = 63.0
 #: the mouth corners; it widens away from them, so the cheeks stretch smoothly.
 MOUTH_SIDE_WIDTH_MM = 1.5
 MOUTH_SIDE_WIDENING = 0.6
+
+
+def kept(cache: dict[Any, tuple[Any, T]], key: Any, points: Any, make: Callable[[], T]) -> T:
+    """``make()`` for a point set, kept in ``cache`` under ``key`` while ``points`` is a
+    read-only array (so it cannot change; ``key`` holds ``id(points)``, and the array
+    kept beside the value makes sure a new array at the same address is not taken for
+    it)."""
+    hit = cache.get(key)
+    if hit is not None and hit[0] is points:
+        return hit[1]
+    value = make()
+    if isinstance(points, np.ndarray) and not points.flags.writeable:
+        cache[key] = (points, value)
+    return value
 
 
 def smooth_weight(t: Array) -> Array:
@@ -101,7 +116,7 @@ class FaceFrame:
         self._anchors = dict(anchors)
         self._resolved: dict[str, Array] = {}
         self._frames: dict[int, tuple[Array, Array]] = {}
-        self._sorted: dict[int, tuple[Array, NDArray[np.intp], Array]] = {}
+        self._sorted: dict[int, tuple[Array, tuple[NDArray[np.intp], Array]]] = {}
         self._weights: dict[tuple[Region, int, int], tuple[Array, Any, Array]] = {}
 
     # ------------------------------------------------------------------ conversions
@@ -122,34 +137,33 @@ class FaceFrame:
 
     def local(self, points: Array, origin: Array) -> Array:
         """Model points as mm in the frame, relative to ``origin``."""
-        out: Array = (
-            self._in_frame(points) - (np.asarray(origin, np.float64) @ self.axes.T) / self.unit
-        )
+        out: Array = self._in_frame(points) - self._origin_in_frame(origin)
+        return out
+
+    def _origin_in_frame(self, origin: Array) -> Array:
+        out: Array = (np.asarray(origin, np.float64) @ self.axes.T) / self.unit
         return out
 
     def _in_frame(self, points: Array) -> Array:
         # The same few point sets (control nodes, each part's vertices) are asked for
         # by every mover: their frame coordinates are kept, keyed by the array itself.
-        key = id(points)
-        hit = self._frames.get(key)
-        if hit is not None and hit[0] is points:
-            return hit[1]
-        out: Array = (np.asarray(points, np.float64) @ self.axes.T) / self.unit
-        if isinstance(points, np.ndarray) and not points.flags.writeable:
-            self._frames[key] = (points, out)
+        out: Array = kept(
+            self._frames,
+            id(points),
+            points,
+            lambda: (np.asarray(points, np.float64) @ self.axes.T) / self.unit,
+        )
         return out
 
     def _slab(self, points: Array, framed: Array, low: float, high: float) -> NDArray[np.intp]:
         """Indices of the points whose frame x may lie in (low, high): a superset, from
         the points sorted by x (kept per read-only point set, as their coordinates)."""
-        key = id(points)
-        hit = self._sorted.get(key)
-        if hit is None or hit[0] is not points:
+
+        def by_x() -> tuple[NDArray[np.intp], Array]:
             order = np.argsort(framed[:, 0], kind="stable")
-            hit = (points, order, framed[order, 0])
-            if isinstance(points, np.ndarray) and not points.flags.writeable:
-                self._sorted[key] = hit
-        _, order, xs = hit
+            return order, framed[order, 0]
+
+        order, xs = kept(self._sorted, id(points), points, by_x)
         # A hair wider than the interval: the box test decides at its edges.
         pad = 1e-9 * max(1.0, abs(low), abs(high))
         lo, hi = np.searchsorted(xs, [low - pad, high + pad])
@@ -252,7 +266,7 @@ class FaceFrame:
         # Those within its extent along x (a slab of the points sorted by x) are the
         # only candidates; the box test is the same on them.
         framed = self._in_frame(points)
-        offset = (np.asarray(centre, np.float64) @ self.axes.T) / self.unit
+        offset = self._origin_in_frame(centre)
         candidates = self._slab(points, framed, offset[0] - radii[0], offset[0] + radii[0])
         local = framed[candidates] - offset
         a = np.abs(local)
