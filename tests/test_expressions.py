@@ -617,9 +617,10 @@ def _blink_case(who: str) -> Any:
     if who != "scan":
         return who
     reason = (
-        "blink=1 on the scan leaves the left eye open at its inner corner: 137 eyeball "
-        "pixels of 0.125 mm in a front view, a gap 2.25 mm tall (the right eye: 19 pixels, "
-        "0.625 mm)"
+        "blink=1 on the scan leaves a sliver of each eye open along the lower lid next to "
+        "its inner corner, where the skin's columns are 7 degrees apart and the opening "
+        "closes to nothing within them: the left eye 48 eyeball pixels of 0.125 mm in a "
+        "front view, 1.125 mm tall; the right 22 pixels, 0.625 mm"
     )
     return pytest.param(who, marks=pytest.mark.xfail(strict=True, reason=reason))
 
@@ -628,7 +629,8 @@ def _blink_case(who: str) -> Any:
 def test_blink_closes_both_lids_seen_from_the_front(models: Models, who: str) -> None:
     model = models(who)
     for side in ("left", "right"):
-        # Measured on the synthetic people: at most 15 pixels (0.1 %), gaps <= 0.375 mm.
+        # Measured on the synthetic people: no eyeball pixel shows (from above and below:
+        # at most 1 pixel, 0.125 mm).
         shut, count, gap = lids_shut(model, side, {"blink": 1.0})
         assert shut, (side, count, gap)
 
@@ -866,33 +868,31 @@ FLIPS_MEASURED = {
     # The lids' folds are at the eyes' corners (the canthi), where the opening the lids
     # close narrows to nothing within a few degrees of azimuth and the skin there
     # shears; the skin behind the eyeballs, which nothing sees, is not counted.
-    "eyeBlinkLeft": "163-179 deg, 18-37 triangles at the eye's corners",
-    "eyeBlinkRight": "163-178 deg, 15-46 triangles at the eye's corners",
-    "eyeLookDownLeft": "53-179 deg, 0-4 triangles at the corners",
-    "eyeLookDownRight": "53-175 deg, 0-3 triangles at the corners",
-    "eyeLookUpLeft": "45-155 deg, 0-1 triangle above the eye on one face",
-    "eyeSquintLeft": "146-172 deg, 2-8 triangles at the corners",
-    "eyeSquintRight": "128-168 deg, 1-32 triangles at the corners",
-    "eyeWideLeft": "61-178 deg, 0-6 triangles at the corners",
-    "eyeWideRight": "61-131 deg, 0-1 triangle at the corners",
-    "cheekSquintLeft": "30-168 deg, 0-2 triangles in the lids",
-    "cheekSquintRight": "28-150 deg, 0-1 triangle in the lids",
+    "eyeBlinkLeft": "168-178 deg, 22-48 triangles at the eye's corners",
+    "eyeBlinkRight": "171-177 deg, 19-49 triangles at the eye's corners",
+    "eyeLookDownLeft": "94-178 deg, 2-4 triangles at the corners",
+    "eyeLookDownRight": "168-177 deg, 2-4 triangles at the corners",
+    "eyeLookUpLeft": "68-147 deg, 0-1 triangle above the eye on one face",
+    "eyeSquintLeft": "160-179 deg, 5-25 triangles at the corners",
+    "eyeSquintRight": "168-179 deg, 7-27 triangles at the corners",
+    "eyeWideLeft": "96-178 deg, 1-6 triangles at the corners",
+    "eyeWideRight": "88-98 deg, 0-1 triangle at the corners",
+    "cheekSquintLeft": "65-162 deg, 0-3 triangles in the lids",
     "jawLeft": "88-101 deg, 0-1 triangle of the upper lip inside the mouth corner",
     "jawRight": "90-102 deg, 1 triangle of the upper lip inside the mouth corner",
     # Under the chin, at the midline: the skin there bunches up as the jaw turns.
     "jawOpen": "98-176 deg, 2-15 triangles under the chin at the midline",
     "mouthClose": "posed with jawOpen: 90-161 deg, 0-9 triangles under the chin",
-    "joy": "48-164 deg, 0-4 triangles at the eyes' corners (its eye and cheek squints)",
-    "sadness": "42-131 deg, 0-3 triangles at the eyes' corners",
-    "anger": "30-132 deg, 0-2 triangles at the eyes' corners",
-    "fear": "52-171 deg, 0-3 triangles at the eyes' corners",
-    "disgust": "38-163 deg, 0-4 triangles at the eyes' corners",
-    "surprise": "61-93 deg, 0-1 triangle above the left eye on one face",
-    "blink": "163-179 deg, 33-83 triangles at the eyes' corners",
+    "joy": "111-161 deg, 2-9 triangles at the eyes' corners (its eye and cheek squints)",
+    "sadness": "78-142 deg, 0-6 triangles at the eyes' corners",
+    "anger": "55-125 deg, 0-1 triangle at the eyes' corners",
+    "fear": "78-172 deg, 0-2 triangles at the eyes' corners",
+    "disgust": "126-161 deg, 2-9 triangles at the eyes' corners",
+    "blink": "171-178 deg, 41-97 triangles at the eyes' corners",
 }
 #: A triangle folds over when its normal turns past 90 degrees; no shape turns skin that
 #: far by design (the jaw turns 28 degrees, a closing lid about its opening's 60). The
-#: shapes that fold nothing turn at most 78 degrees (jawForward, viseme_PP).
+#: shapes that fold nothing turn at most 84 degrees (cheekSquintRight; mouthSmileRight 82).
 FOLD_DEGREES = 90.0
 
 
@@ -1146,12 +1146,12 @@ def _clip_frames(model: facesdk.FaceModel, name: str) -> Iterator[Array]:
 #: lid shapes; see the fold test).
 CLIP_FOLDS_MEASURED = {
     # The first frame that folds, and how: the lids' corners as they blink or squint.
-    "joy": "frame 14: 138 deg, 2 triangles",
-    "sadness": "frame 23: 98 deg, 1 triangle",
-    "anger": "frame 12: 114 deg, 1 triangle",
-    "fear": "frame 10: 166 deg, 2 triangles",
-    "disgust": "frame 13: 131 deg, 2 triangles",
-    "surprise": "frame 38: 176 deg, 39 triangles (the blink)",
+    "joy": "frame 14: 131 deg, 1 triangle",
+    "sadness": "frame 21: 101 deg, 1 triangle",
+    "anger": "frame 12: 105 deg, 1 triangle",
+    "fear": "frame 10: 167 deg, 2 triangles",
+    "disgust": "frame 13: 123 deg, 1 triangle",
+    "surprise": "frame 37: 106 deg, 2 triangles (the blink)",
 }
 
 

@@ -101,6 +101,24 @@ def _rotate_each(rel: Array, cross: Array, along: Array, degrees: Array) -> Arra
     return out
 
 
+def _leaving(outside: Array, inside: Array, centre: Array, radius: float) -> Array:
+    """The point on the skin edge from ``outside`` to ``inside`` (an eye's lid margin
+    vertex and its neighbour behind the eyeball) where it meets the eyeball's surface
+    (centre and radius in model units); ``outside`` itself if the edge does not reach
+    the surface."""
+    d_out = float(np.linalg.norm(outside - centre)) - radius
+    d_in = float(np.linalg.norm(inside - centre)) - radius
+    t = d_out / (d_out - d_in) if d_out > d_in else 0.0
+    out: Array = outside + min(max(t, 0.0), 1.0) * (inside - outside)
+    return out
+
+
+def _by_azimuth(az: Array, el: Array) -> tuple[Array, Array]:
+    """A margin's samples in the order of their azimuths."""
+    order = np.argsort(az, kind="stable")
+    return az[order], el[order]
+
+
 def _ending(
     margin: tuple[Array, Array], az: float, el: float, toward: float
 ) -> tuple[Array, Array]:
@@ -214,8 +232,9 @@ class _Context:
         """The opening of one eye as this face has it: in every skin column across the
         eye (``eye_grid_*``, the head's grid around it), the run of skin behind the
         eyeball around the eye's height, bounded by the last lid vertex above it and the
-        first below; the columns just beyond the run's ends are the corners, where the
-        lids meet."""
+        first below, and the margins where the skin between those and the run meets the
+        eyeball; the columns just beyond the run's ends are the corners, where the lids
+        meet."""
         centre, radius = self.frame.eye(side)
         parts = self.model.parts
         flat = np.asarray(parts.get(f"eye_grid_{side}", []), np.int64)
@@ -241,27 +260,39 @@ class _Context:
             runs[k] = (max(top - 1, 0), min(bottom + 1, n_rows - 1))
         if len(runs) < 2:
             raise ExpressionError(f"model: the {side} eye has no opening between its lids")
-        up, down, corner = [], [], []
+        # Each margin where it leaves the eyeball: in each column, the point on the skin
+        # edge from the margin vertex to its neighbour in the run that lies on the
+        # eyeball's surface. A lid point turns along its own meridian, so the margins
+        # must be known by azimuth where the lids meet: a skin column is not a meridian
+        # of the eyeball, and at an eye's corner its last step onto the eyeball may run
+        # across the meridians by 10 degrees and more (a margin vertex's own azimuth
+        # there would put the margin where the lid is not, and the lids would meet short
+        # of it). Turned by the opening there, the points where the skin leaves the
+        # eyeball meet on it; the rims beyond them close over it.
+        up: list[Array] = []
+        down: list[Array] = []
+        corner = []
         ordered = sorted(runs)
         for wanted in (ordered[0] - 1, *ordered, ordered[-1] + 1):
             k = min(max(wanted, 0), len(columns) - 1)
             corner.append(k not in runs)
+            col = g[columns[k]]
             if k in runs:
                 top, bottom = runs[k]
+                up.append(_leaving(col[top], col[top + 1], centre, radius))
+                down.append(_leaving(col[bottom], col[bottom - 1], centre, radius))
             else:
                 # A corner: no skin behind the eyeball, but the rows straddling the
                 # eye's height may still leave some eyeball between them; they meet.
-                local = self.frame.local(g[columns[k]], centre)
+                local = self.frame.local(col, centre)
                 j = int(np.argmin(np.abs(local[:, 1])))
                 top, bottom = (j, j + 1) if local[j, 1] >= 0 else (j - 1, j)
-                top, bottom = max(top, 0), min(bottom, n_rows - 1)
-            up.append(columns[k, top])
-            down.append(columns[k, bottom])
-        az_u, el_u, _ = self._spherical(g[np.array(up)], centre)
-        az_d, el_d, _ = self._spherical(g[np.array(down)], centre)
-        # Each margin by its own vertices' azimuths: a skin column is not a meridian of
-        # the eyeball, so a lid point must meet the other lid at its own azimuth.
-        upper, lower = (az_u[1:-1], el_u[1:-1]), (az_d[1:-1], el_d[1:-1])
+                up.append(col[max(top, 0)])
+                down.append(col[min(bottom, n_rows - 1)])
+        az_u, el_u, _ = self._spherical(np.array(up), centre)
+        az_d, el_d, _ = self._spherical(np.array(down), centre)
+        upper = _by_azimuth(az_u[1:-1], el_u[1:-1])
+        lower = _by_azimuth(az_d[1:-1], el_d[1:-1])
         middle = float(np.median(np.concatenate([upper[0], lower[0]])))
         for i, toward in ((0, -1.0), (len(up) - 1, 1.0)):
             # A corner (where the grid has a column beyond the opening; else the margins
