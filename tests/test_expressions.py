@@ -613,24 +613,13 @@ def test_jaw_open_shows_the_mouths_inside_between_the_lips(models: Models, who: 
     assert teeth > 50, teeth  # the lower teeth show (pixels)
 
 
-def _blink_case(who: str) -> Any:
-    if who != "scan":
-        return who
-    reason = (
-        "blink=1 on the scan leaves a sliver of each eye open along the lower lid next to "
-        "its inner corner, where the skin's columns are 7 degrees apart and the opening "
-        "closes to nothing within them: the left eye 48 eyeball pixels of 0.125 mm in a "
-        "front view, 1.125 mm tall; the right 22 pixels, 0.625 mm"
-    )
-    return pytest.param(who, marks=pytest.mark.xfail(strict=True, reason=reason))
-
-
-@pytest.mark.parametrize("who", [_blink_case(w) for w in (*PEOPLE, "scan")])
+@pytest.mark.parametrize("who", [*PEOPLE, "scan"])
 def test_blink_closes_both_lids_seen_from_the_front(models: Models, who: str) -> None:
     model = models(who)
     for side in ("left", "right"):
-        # Measured on the synthetic people: no eyeball pixel shows (from above and below:
-        # at most 1 pixel, 0.125 mm).
+        # Measured: on the synthetic people no eyeball pixel shows (from above and below:
+        # at most 1 pixel, 0.125 mm); on the scan a sliver at each inner corner, 7 pixels
+        # and 0.375 mm tall on the left, 13 pixels and 0.375 mm on the right.
         shut, count, gap = lids_shut(model, side, {"blink": 1.0})
         assert shut, (side, count, gap)
 
@@ -868,31 +857,31 @@ FLIPS_MEASURED = {
     # The lids' folds are at the eyes' corners (the canthi), where the opening the lids
     # close narrows to nothing within a few degrees of azimuth and the skin there
     # shears; the skin behind the eyeballs, which nothing sees, is not counted.
-    "eyeBlinkLeft": "168-178 deg, 22-48 triangles at the eye's corners",
-    "eyeBlinkRight": "171-177 deg, 19-49 triangles at the eye's corners",
-    "eyeLookDownLeft": "94-178 deg, 2-4 triangles at the corners",
-    "eyeLookDownRight": "168-177 deg, 2-4 triangles at the corners",
-    "eyeLookUpLeft": "68-147 deg, 0-1 triangle above the eye on one face",
-    "eyeSquintLeft": "160-179 deg, 5-25 triangles at the corners",
-    "eyeSquintRight": "168-179 deg, 7-27 triangles at the corners",
-    "eyeWideLeft": "96-178 deg, 1-6 triangles at the corners",
-    "eyeWideRight": "88-98 deg, 0-1 triangle at the corners",
-    "cheekSquintLeft": "65-162 deg, 0-3 triangles in the lids",
+    "eyeBlinkLeft": "168-178 deg, 29-46 triangles at the eye's corners",
+    "eyeBlinkRight": "171-177 deg, 25-42 triangles at the eye's corners",
+    "eyeLookDownLeft": "120-178 deg, 2-6 triangles at the corners",
+    "eyeLookDownRight": "169-177 deg, 2-6 triangles at the corners",
+    "eyeSquintLeft": "161-179 deg, 7-16 triangles at the corners",
+    "eyeSquintRight": "168-179 deg, 14-26 triangles at the corners",
+    "eyeWideLeft": "88-177 deg, 0-5 triangles at the corners",
+    "eyeWideRight": "88-174 deg, 0-2 triangles at the corners",
+    "cheekSquintLeft": "65-162 deg, 0-1 triangle in the lids",
+    "cheekSquintRight": "50-91 deg, 0-1 triangle in the lids",
     "jawLeft": "88-101 deg, 0-1 triangle of the upper lip inside the mouth corner",
     "jawRight": "90-102 deg, 1 triangle of the upper lip inside the mouth corner",
     # Under the chin, at the midline: the skin there bunches up as the jaw turns.
     "jawOpen": "98-176 deg, 2-15 triangles under the chin at the midline",
     "mouthClose": "posed with jawOpen: 90-161 deg, 0-9 triangles under the chin",
-    "joy": "111-161 deg, 2-9 triangles at the eyes' corners (its eye and cheek squints)",
-    "sadness": "78-142 deg, 0-6 triangles at the eyes' corners",
-    "anger": "55-125 deg, 0-1 triangle at the eyes' corners",
-    "fear": "78-172 deg, 0-2 triangles at the eyes' corners",
-    "disgust": "126-161 deg, 2-9 triangles at the eyes' corners",
-    "blink": "171-178 deg, 41-97 triangles at the eyes' corners",
+    "joy": "111-161 deg, 2-12 triangles at the eyes' corners (its eye and cheek squints)",
+    "sadness": "78-141 deg, 0-8 triangles at the eyes' corners",
+    "anger": "55-126 deg, 0-1 triangle at the eyes' corners",
+    "fear": "78-160 deg, 0-2 triangles at the eyes' corners",
+    "disgust": "126-166 deg, 2-15 triangles at the eyes' corners",
+    "blink": "171-178 deg, 54-88 triangles at the eyes' corners",
 }
 #: A triangle folds over when its normal turns past 90 degrees; no shape turns skin that
 #: far by design (the jaw turns 28 degrees, a closing lid about its opening's 60). The
-#: shapes that fold nothing turn at most 84 degrees (cheekSquintRight; mouthSmileRight 82).
+#: shapes that fold nothing turn at most 82 degrees (mouthSmileRight).
 FOLD_DEGREES = 90.0
 
 
@@ -1147,11 +1136,11 @@ def _clip_frames(model: facesdk.FaceModel, name: str) -> Iterator[Array]:
 CLIP_FOLDS_MEASURED = {
     # The first frame that folds, and how: the lids' corners as they blink or squint.
     "joy": "frame 14: 131 deg, 1 triangle",
-    "sadness": "frame 21: 101 deg, 1 triangle",
-    "anger": "frame 12: 105 deg, 1 triangle",
-    "fear": "frame 10: 167 deg, 2 triangles",
-    "disgust": "frame 13: 123 deg, 1 triangle",
-    "surprise": "frame 37: 106 deg, 2 triangles (the blink)",
+    "sadness": "frame 21: 99 deg, 1 triangle",
+    "anger": "frame 12: 107 deg, 1 triangle",
+    "fear": "frame 10: 155 deg, 1 triangle",
+    "disgust": "frame 13: 122 deg, 1 triangle",
+    "surprise": "frame 37: 107 deg, 2 triangles (the blink)",
 }
 
 

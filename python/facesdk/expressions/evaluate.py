@@ -48,6 +48,9 @@ NORMAL_STILL = 0.01
 #: Inside the eye opening (behind the eyeball), the part of the opening's height
 #: nearest a lid turns with it: fully above ``hi``, not at all below ``lo``.
 OPENING_LO, OPENING_HI = 0.15, 0.55
+#: The lids meet this far beyond the first skin column at an eye's corner that has no
+#: skin behind the eyeball, as a fraction of the azimuth step to the column before it.
+CORNER_BEYOND = 0.5
 #: Beyond the eye corners the lids' turn fades out over this many degrees of azimuth.
 CORNER_FADE_DEG = 30.0
 
@@ -302,6 +305,14 @@ class _Context:
             # corner and shear the skin there as it closes.
             at_az = 0.5 * (az_u[i] + az_d[i])
             if corner[i] and (at_az - middle) * toward > 0:
+                # The corner column's skin lies on the eyeball or just in front of it, and
+                # the lids meet beyond it (half a column's step here): it follows them a
+                # little, or the skin between it and the turning lids, which can only
+                # move along their meridians, would leave a sliver of eyeball at the
+                # corner (1 mm tall on a real face).
+                j = i - int(toward)
+                step = abs(at_az - 0.5 * (az_u[j] + az_d[j]))
+                at_az += toward * CORNER_BEYOND * step
                 at_el = 0.5 * (el_u[i] + el_d[i])
                 upper = _ending(upper, at_az, at_el, toward)
                 lower = _ending(lower, at_az, at_el, toward)
