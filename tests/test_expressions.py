@@ -618,8 +618,8 @@ def test_blink_closes_both_lids_seen_from_the_front(models: Models, who: str) ->
     model = models(who)
     for side in ("left", "right"):
         # Measured: on the synthetic people no eyeball pixel shows (from above and below:
-        # at most 1 pixel, 0.125 mm); on the scan a sliver at each inner corner, 7 pixels
-        # and 0.375 mm tall on the left, 13 pixels and 0.375 mm on the right.
+        # at most 1 pixel, 0.125 mm); on the scan a sliver at each inner corner, 10
+        # pixels and 0.375 mm tall on the left, 13 pixels and 0.375 mm on the right.
         shut, count, gap = lids_shut(model, side, {"blink": 1.0})
         assert shut, (side, count, gap)
 
@@ -858,26 +858,26 @@ FLIPS_MEASURED = {
     # close narrows to nothing within a few degrees of azimuth and the skin there
     # shears; the skin behind the eyeballs, which nothing sees, is not counted.
     "eyeBlinkLeft": "168-178 deg, 29-46 triangles at the eye's corners",
-    "eyeBlinkRight": "171-177 deg, 25-42 triangles at the eye's corners",
-    "eyeLookDownLeft": "120-178 deg, 2-6 triangles at the corners",
-    "eyeLookDownRight": "169-177 deg, 2-6 triangles at the corners",
-    "eyeSquintLeft": "161-179 deg, 7-16 triangles at the corners",
-    "eyeSquintRight": "168-179 deg, 14-26 triangles at the corners",
+    "eyeBlinkRight": "171-175 deg, 23-40 triangles at the eye's corners",
+    "eyeLookDownLeft": "117-178 deg, 1-4 triangles at the corners",
+    "eyeLookDownRight": "169-177 deg, 1-5 triangles at the corners",
+    "eyeSquintLeft": "82-167 deg, 0-4 triangles at the corners",
+    "eyeSquintRight": "82-174 deg, 0-17 triangles at the corners",
     "eyeWideLeft": "88-177 deg, 0-5 triangles at the corners",
-    "eyeWideRight": "88-174 deg, 0-2 triangles at the corners",
-    "cheekSquintLeft": "65-162 deg, 0-1 triangle in the lids",
-    "cheekSquintRight": "50-91 deg, 0-1 triangle in the lids",
+    "eyeWideRight": "88-174 deg, 0-3 triangles at the corners",
+    "cheekSquintLeft": "40-162 deg, 0-1 triangle in the lids",
+    "cheekSquintRight": "40-91 deg, 0-1 triangle in the lids",
     "jawLeft": "88-101 deg, 0-1 triangle of the upper lip inside the mouth corner",
     "jawRight": "90-102 deg, 1 triangle of the upper lip inside the mouth corner",
     # Under the chin, at the midline: the skin there bunches up as the jaw turns.
     "jawOpen": "98-176 deg, 2-15 triangles under the chin at the midline",
     "mouthClose": "posed with jawOpen: 90-161 deg, 0-9 triangles under the chin",
-    "joy": "111-161 deg, 2-12 triangles at the eyes' corners (its eye and cheek squints)",
+    "joy": "50-161 deg, 0-9 triangles at the eyes' corners (its eye and cheek squints)",
     "sadness": "78-141 deg, 0-8 triangles at the eyes' corners",
     "anger": "55-126 deg, 0-1 triangle at the eyes' corners",
     "fear": "78-160 deg, 0-2 triangles at the eyes' corners",
-    "disgust": "126-166 deg, 2-15 triangles at the eyes' corners",
-    "blink": "171-178 deg, 54-88 triangles at the eyes' corners",
+    "disgust": "55-166 deg, 0-11 triangles at the eyes' corners",
+    "blink": "171-178 deg, 53-86 triangles at the eyes' corners",
 }
 #: A triangle folds over when its normal turns past 90 degrees; no shape turns skin that
 #: far by design (the jaw turns 28 degrees, a closing lid about its opening's 60). The

@@ -385,14 +385,16 @@ class _Context:
             side = 1.0 - smooth_weight((1.0 - m - OPENING_LO) / (OPENING_HI - OPENING_LO))
             sign = -1.0
         # Between the margins: the skin on the eyeball (the hidden skin that joins the
-        # lids) by how near this lid's margin it is; the lid's rim off the eyeball
+        # lids) by how near this lid's margin it is; the upper lid's rim off the eyeball
         # likewise, times its reach, so that a margin vertex turns with its lid whichever
-        # side of the margin's sampled curve it falls.
-        if lid.close < 0:
-            # Opening wider, the lid rises off the eyeball and the skin behind it stays.
-            in_band = np.where(on_ball, 0.0, side * reach)
-        else:
-            in_band = side * np.where(on_ball, 1.0, reach)
+        # side of the margin's sampled curve it falls and the rim reaches the lower
+        # margin whole when the lid shuts. The lower lid's rim off the eyeball (at the
+        # corners) in proportion to how near its margin it is: rising (a squint raises
+        # it by a third of the opening), it then never pushes that skin over the skin
+        # above it.
+        off = (np.clip(1.0 - m, 0.0, 1.0) if lid.which == "lower" else side) * reach
+        # Opening wider, the lid rises off the eyeball and the skin behind it stays.
+        in_band = np.where(on_ball, 0.0 if lid.close < 0 else side, off)
         w = np.where(geo.band, in_band, np.where(beyond, reach, 0.0)) * geo.fade
         angles = sign * lid.close * geo.opening * w
         # Each point turns along its own meridian of the eyeball, so its elevation
