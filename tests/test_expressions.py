@@ -631,6 +631,10 @@ def test_blink_closes_both_lids_seen_from_above_and_below(models: Models) -> Non
             for elevation in (25.0, -25.0):
                 shut, count, gap = lids_shut(model, side, {"blink": 1.0}, elevation)
                 assert shut, (who, side, elevation, count, gap)
+                # The lids meet where the skin leaves the eyeball, at its own azimuth:
+                # at most a pixel's sliver shows at a corner (with the margins at their
+                # vertices, 16 pixels and a 0.375 mm gap from below on one face).
+                assert count <= 4 and gap <= 0.25, (who, side, elevation, count, gap)
 
 
 @pytest.mark.parametrize("who", PEOPLE)
@@ -921,6 +925,21 @@ def test_no_skin_triangle_folds_over_at_weight_one(models: Models, name: str) ->
         turn[hidden_in_the_eyes(model, v, posed)] = 0.0
         worst[who] = (round(float(turn.max()), 1), int((turn > FOLD_DEGREES).sum()))
     assert all(n == 0 for _, n in worst.values()), worst
+
+
+@pytest.mark.parametrize("name", ["eyeSquintLeft", "eyeSquintRight"])
+def test_a_rising_lower_lid_folds_nothing_on_the_generic_head(models: Models, name: str) -> None:
+    """The lower lid's rim at the corners follows it in proportion to its nearness, so
+    a squint presses no skin over itself there: none folds on the symmetric generic
+    head (with the rim turning fully near the margin, 14 triangles did)."""
+    model = models("generic")
+    faces = np.asarray(model.geometry.faces, np.int64)
+    v = skin(model)
+    posed = v + skin_delta(model, {name: 1.0})
+    turn = turn_degrees(v, posed, faces)
+    turn[hidden_in_the_eyes(model, v, posed)] = 0.0
+    # Measured: at most 82 degrees.
+    assert turn.max() < FOLD_DEGREES, turn.max()
 
 
 #: Targets whose upper lip passes through the lower one at weight 1 (the lowest the
