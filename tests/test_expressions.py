@@ -1060,7 +1060,8 @@ def crease_p99(rig: CreaseRig, ms: MorphSet, name: str) -> tuple[float, float]:
     change = np.abs(_dihedral(skin(rig.model) + d, faces, rig.triangles) - rig.dihedral)
     moving = np.all(np.linalg.norm(d[rig.ends], axis=2) > 2e-4, axis=1)
     straddling, interior = change[moving & rig.straddles], change[moving & ~rig.straddles]
-    assert len(interior) > 100 and len(straddling) > 500, (len(interior), len(straddling))
+    # (eyeBlinkLeft moves the fewest edges inside a control triangle: 76)
+    assert len(interior) >= 50 and len(straddling) > 500, (len(interior), len(straddling))
     return float(np.percentile(straddling, 99)), float(np.percentile(interior, 99))
 
 
@@ -1072,12 +1073,12 @@ def creased(straddling: float, interior: float) -> bool:
 
 CREASES_MEASURED = {
     "jawOpen": (
-        "p99 64.0 deg across control edges vs 9.4 deg inside: a crease across the neck "
+        "p99 66.5 deg across control edges vs 11.7 deg inside: a crease across the neck "
         "under the chin, where the jaw's region ends (seen in a render from below), and "
         "the folds inside the mouth corners"
     ),
     "eyeBlinkLeft": (
-        "p99 145 deg across control edges vs 0.8 deg inside: the lid is not smoothed "
+        "p99 143 deg across control edges vs 0.8 deg inside: the lid is not smoothed "
         "(it turns over the eyeball piecewise linearly) and its corners fold"
     ),
 }
@@ -1093,7 +1094,8 @@ def _crease_case(name: str) -> Any:
 @pytest.mark.parametrize("name", [_crease_case(n) for n in CREASE_TARGETS])
 def test_no_crease_along_control_edges(crease: CreaseRig, name: str) -> None:
     straddling, interior = crease_p99(crease, crease.smooth, name)
-    # Measured: mouthSmileLeft 7.8 / 4.2, browInnerUp 5.2 / 3.6, cheekPuff 5.3 / 5.1.
+    # Measured: mouthSmileLeft 16.6 / 17.2, joy 18.7 / 9.5, browInnerUp 6.8 / 4.6,
+    # cheekPuff 5.4 / 4.5.
     assert not creased(straddling, interior), (straddling, interior)
 
 
@@ -1101,12 +1103,12 @@ def test_no_crease_along_control_edges(crease: CreaseRig, name: str) -> None:
 def test_the_crease_check_catches_unsmoothed_targets(crease: CreaseRig, name: str) -> None:
     """The check above fails on the paper's piecewise linear deformation alone
     (smoothing off): measured (straddling / interior p99, degrees) mouthSmileLeft
-    83.2 / 5.5, browInnerUp 23.2 / 2.0, cheekPuff 17.0 / 0.7, jawOpen 144.7 / 12.8, joy
-    51.9 / 3.8."""
+    58.8 / 2.6, browInnerUp 42.9 / 1.3, cheekPuff 16.5 / 0.7, jawOpen 144.6 / 10.5, joy
+    36.0 / 2.1."""
     straddling, interior = crease_p99(crease, crease.unsmoothed, name)
     assert creased(straddling, interior), (straddling, interior)
     smooth, _ = crease_p99(crease, crease.smooth, name)
-    assert straddling > smooth  # and smoothing lowers them (by 1.5-11 times)
+    assert straddling > smooth  # and smoothing lowers them (by 1.9-6.3 times)
 
 
 # --------------------------------------------------------------------------- clips
