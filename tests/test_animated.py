@@ -721,10 +721,10 @@ def test_load_model_gives_the_model_back(face: Glb, model: FaceModel, loaded: Fa
     assert loaded.morphs.names == model.morphs.names
     morph_err = np.abs(loaded.morphs.skin - model.morphs.skin).max()
     assert morph_err <= tol
-    # The attachment, recomputed from the rig data, keeps the lips to their sides: only
-    # lip nodes at the mouth's cut fall back (as in adapt) and nodes that lie on the
+    # The attachment, recomputed from the rig data, keeps the lips to their sides: a
+    # node that falls back is a lip node at the mouth's cut or one that lies on the
     # control mesh, within a grid step of it in the built model (the quantized skin
-    # can leave them just outside every triangle's normal field), and the control mesh
+    # can leave it just outside every triangle's normal field), and the control mesh
     # as loaded gives the skin back.
     a, b = model.attachment, loaded.attachment
     assert loaded.attach_sides is not None and model.attach_sides is not None
@@ -748,20 +748,17 @@ def test_load_model_gives_the_model_back(face: Glb, model: FaceModel, loaded: Fa
     )
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="load_model's attachment, recomputed on the quantized skin of face.glb, has 39 "
-    "fallback nodes where the built model has 20 (23 lip nodes at the mouth's cut, within "
-    "0.022 mm of the control mesh, fall back that did not, 4 no longer do), and only 58 % of "
-    "the nodes keep their control triangle; from a float file (quantize=False) the same 20 "
-    "fall back and all but 2 nodes keep their triangle",
-)
 def test_the_recomputed_attachment_falls_back_no_more_than_the_built(
     model: FaceModel, loaded: FaceModel
 ) -> None:
+    """On the quantized skin, lip nodes at the mouth's cut lie a grid step beyond the
+    edge of their side's triangles: they attach there exactly (within 1 % of the
+    weights) rather than fall back (39 did, where the built model had 20)."""
     a, b = model.attachment, loaded.attachment
     print(f"fallbacks: built {a.fallback_count}, loaded {b.fallback_count}")
     assert not (b.fallback & ~a.fallback).any()
+    # Measured: none in either.
+    assert b.fallback_count <= a.fallback_count <= 5, (a.fallback_count, b.fallback_count)
 
 
 def test_a_loaded_model_reanimates_like_the_built_one(

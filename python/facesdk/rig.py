@@ -34,8 +34,10 @@ class Attachment:
     triangle : (L,) int32
         Control triangle of each geometry node.
     weights : (L, 3) float32
-        Barycentric weights (α, β, γ) of the attachment point, each in [0, 1], summing
-        to 1.
+        Barycentric weights (α, β, γ) of the attachment point, summing to 1, each in
+        [0, 1]; down to -0.01 for a node just beyond the edge of its side's triangles
+        that no triangle holds (at the mouth's cut, a node quantized a grid step off),
+        which attaches there exactly.
     distance : (L,) float32
         Signed distance d along the interpolated normal n_P.
     fallback : (L,) bool

@@ -74,6 +74,12 @@ const FAR_FACTOR: f64 = 4.0;
 /// Slack on the barycentric weights when accepting a solution, before clamping.
 const WEIGHT_SLACK: f64 = 1e-6;
 
+/// A node that no triangle holds within [`WEIGHT_SLACK`] but one does within this much
+/// (a node a grid step beyond the edge of its side's triangles, at the mouth's cut, once
+/// its position is quantized) attaches there exactly, its weights as solved (down to
+/// −`NEAR_SLACK`), rather than falling back.
+const NEAR_SLACK: f64 = 1e-2;
+
 /// One attachment candidate.
 #[derive(Debug, Clone, Copy, Default)]
 struct Candidate {
@@ -160,8 +166,13 @@ fn det(a: DVec3, b: DVec3, c: DVec3) -> f64 {
 
 /// Every exact attachment of `q` to triangle (a, b, c) with node normals (na, nb, nc):
 /// the roots d of det[A_d − C_d, B_d − C_d, Q − C_d] = 0 (a cubic, since each column
-/// is linear in d) whose barycentric weights lie in [0, 1]; the smallest |d| wins.
-fn solve_triangle(q: DVec3, corners: [DVec3; 3], normals: [DVec3; 3]) -> Option<([f64; 3], f64)> {
+/// is linear in d) whose barycentric weights lie in [0, 1]; the smallest |d| wins. Also
+/// whether they do only within [`NEAR_SLACK`] (the weights are then as solved).
+fn solve_triangle(
+    q: DVec3,
+    corners: [DVec3; 3],
+    normals: [DVec3; 3],
+) -> Option<([f64; 3], f64, bool)> {
     let [a, b, c] = corners;
     let [na, nb, nc] = normals;
     let (u0, u1) = (a - c, na - nc);
@@ -174,7 +185,7 @@ fn solve_triangle(q: DVec3, corners: [DVec3; 3], normals: [DVec3; 3]) -> Option<
         det(u1, v1, w1),
     ];
     let (roots, n) = cubic_roots(coeffs);
-    let mut best: Option<([f64; 3], f64)> = None;
+    let mut best: Option<([f64; 3], f64, bool)> = None;
     for &d in roots.iter().take(n) {
         let e1 = u0 + u1 * d;
         let e2 = v0 + v1 * d;
@@ -188,15 +199,24 @@ fn solve_triangle(q: DVec3, corners: [DVec3; 3], normals: [DVec3; 3]) -> Option<
         let alpha = (g22 * r1 - g12 * r2) / det2;
         let beta = (g11 * r2 - g12 * r1) / det2;
         let gamma = 1.0 - alpha - beta;
-        let ok = |x: f64| (-WEIGHT_SLACK..=1.0 + WEIGHT_SLACK).contains(&x);
-        if !(ok(alpha) && ok(beta) && ok(gamma)) {
+        let within = |slack: f64| {
+            let ok = |x: f64| (-slack..=1.0 + slack).contains(&x);
+            ok(alpha) && ok(beta) && ok(gamma)
+        };
+        if !within(NEAR_SLACK) {
             continue;
         }
-        if best.is_none_or(|(_, bd)| d.abs() < bd.abs()) {
-            let (alpha, beta) = (alpha.clamp(0.0, 1.0), beta.clamp(0.0, 1.0));
-            let gamma = (1.0 - alpha - beta).max(0.0);
-            let sum = alpha + beta + gamma;
-            best = Some(([alpha / sum, beta / sum, gamma / sum], d));
+        let near = !within(WEIGHT_SLACK);
+        // A root inside the triangle beats one just beyond it; then the smallest |d|.
+        if best.is_none_or(|(_, bd, bn)| (near, d.abs()) < (bn, bd.abs())) {
+            best = Some(if near {
+                ([alpha, beta, gamma], d, true)
+            } else {
+                let (alpha, beta) = (alpha.clamp(0.0, 1.0), beta.clamp(0.0, 1.0));
+                let gamma = (1.0 - alpha - beta).max(0.0);
+                let sum = alpha + beta + gamma;
+                ([alpha / sum, beta / sum, gamma / sum], d, false)
+            });
         }
     }
     best
@@ -289,8 +309,10 @@ fn morton_order(points: &[Vec3]) -> Vec<u32> {
 /// far are skipped, since no triangle there can hold a smaller one (|Q − P| ≤ |d|
 /// because |n_P| ≤ 1), so attaching costs about L·log K.
 ///
-/// A node that no triangle's normal field reaches gets the closest point of the
-/// closest triangle and the projection on that point's normal (see `fallback`).
+/// A node that no triangle holds but one holds within 1 % of its weights (see
+/// `NEAR_SLACK`) attaches to that one exactly. A node that no triangle's normal field
+/// reaches gets the closest point of the closest triangle and the projection on that
+/// point's normal (see `fallback`).
 ///
 /// # Errors
 /// [`RigError`] for an invalid control mesh or a non-finite geometry node.
@@ -375,12 +397,15 @@ pub fn attach_sided(
             |(previous, queue), (node, side)| {
                 let q = node.as_dvec3();
                 let mut best: Option<Candidate> = None;
+                // The best solution just beyond a triangle's edges (see `NEAR_SLACK`),
+                // taken only when no triangle holds the node.
+                let mut near_best: Option<Candidate> = None;
                 let mut limit = f64::INFINITY;
                 // Neighbouring nodes mostly ride on the same triangle: trying the last
                 // node's first gives a tight bound on |d| before the search starts.
                 if let Some(t) = previous.filter(|&t| allowed(side, t)) {
                     let t_us = t as usize;
-                    if let Some((weights, d)) =
+                    if let Some((weights, d, false)) =
                         solve_triangle(q, corners[t_us], corner_normals[t_us])
                     {
                         best = Some(Candidate {
@@ -415,10 +440,8 @@ pub fn attach_sided(
                     if best.is_some() && (dist > *limit || Some(t) == best.map(|b| b.triangle)) {
                         return;
                     }
-                    if let Some((weights, d)) =
-                        solve_triangle(q, corners[t_us], corner_normals[t_us])
-                    {
-                        if best.is_none_or(|b| d.abs() < b.d.abs()) {
+                    match solve_triangle(q, corners[t_us], corner_normals[t_us]) {
+                        Some((weights, d, false)) if best.is_none_or(|b| d.abs() < b.d.abs()) => {
                             best = Some(Candidate {
                                 triangle: t,
                                 weights,
@@ -426,18 +449,29 @@ pub fn attach_sided(
                             });
                             *limit = d.abs();
                         }
+                        Some((weights, d, true))
+                            if near_best.is_none_or(|b| d.abs() < b.d.abs()) =>
+                        {
+                            near_best = Some(Candidate {
+                                triangle: t,
+                                weights,
+                                d,
+                            });
+                        }
+                        _ => {}
                     }
                 });
                 // An exact solution far beyond the nearest triangle is the normal line of
                 // some distant part of the mesh passing through the node (the back of
                 // the head seen through the lips): the nearest triangle's closest point
                 // is the attachment that follows the node's own surface.
-                match best {
-                    Some(c) if c.d.abs() <= FAR_FACTOR * closest.0 + f64::EPSILON => {
+                let close = |c: &Candidate| c.d.abs() <= FAR_FACTOR * closest.0 + f64::EPSILON;
+                match best.filter(close).or(near_best.filter(close)) {
+                    Some(c) => {
                         *previous = Some(c.triangle);
                         (c, false)
                     }
-                    _ => (closest.1, true),
+                    None => (closest.1, true),
                 }
             },
         )
@@ -543,6 +577,31 @@ mod tests {
             attach_sided(&[q], &control, &faces, Some(bad), &[]),
             Err(RigError::LengthMismatch { .. })
         ));
+    }
+
+    #[test]
+    fn a_node_a_hair_beyond_its_sides_edge_attaches_exactly() {
+        // Two triangles side by side across the edge x = 0, one per side of a cut.
+        let control = [
+            Vec3::new(0.0, 0.0, 0.0),
+            Vec3::new(0.0, 1.0, 0.0),
+            Vec3::new(-1.0, 0.5, 0.0),
+            Vec3::new(1.0, 0.5, 0.0),
+        ];
+        let faces = [[0, 1, 2], [1, 0, 3]];
+        let sides = Sides {
+            nodes: &[1, 1],
+            triangles: &[1, 2],
+        };
+        // Side 1's nodes: 0.4 % of its triangle's width beyond the edge, and 5 %.
+        let nodes = [Vec3::new(0.004, 0.5, 0.2), Vec3::new(0.05, 0.5, 0.2)];
+        let att = attach_sided(&nodes, &control, &faces, Some(sides), &[]).unwrap();
+        assert_eq!(att.triangle, vec![0, 0]);
+        assert_eq!(att.fallback, vec![false, true]);
+        let w = att.weights[0];
+        assert!(w[2] < 0.0 && w[2] > -0.01, "{w:?}");
+        let back = crate::deform(&att.view(), &control, &faces, None).unwrap();
+        assert!((back[0] - nodes[0]).length() < 1e-6, "{:?}", back[0]);
     }
 
     #[test]
