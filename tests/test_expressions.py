@@ -905,6 +905,16 @@ def hidden_in_the_eyes(model: facesdk.FaceModel, *poses: Array) -> NDArray[np.bo
     return out
 
 
+def seen_turns(model: facesdk.FaceModel, delta: Array) -> Array:
+    """(T,) how far each skin triangle's normal turns (degrees) under ``delta``; 0 for
+    the skin hidden in the eyes in both poses."""
+    faces = np.asarray(model.geometry.faces, np.int64)
+    v = skin(model)
+    turn = turn_degrees(v, v + delta, faces)
+    turn[hidden_in_the_eyes(model, v, v + delta)] = 0.0
+    return turn
+
+
 def _flip_case(name: str) -> Any:
     measured = FLIPS_MEASURED.get(name)
     if measured is None:
@@ -918,11 +928,7 @@ def test_no_skin_triangle_folds_over_at_weight_one(models: Models, name: str) ->
     worst = {}
     for who in FACES:
         model = models(who)
-        faces = np.asarray(model.geometry.faces, np.int64)
-        v = skin(model)
-        posed = v + skin_delta(model, _pose({name: 1.0}))
-        turn = turn_degrees(v, posed, faces)
-        turn[hidden_in_the_eyes(model, v, posed)] = 0.0
+        turn = seen_turns(model, skin_delta(model, _pose({name: 1.0})))
         worst[who] = (round(float(turn.max()), 1), int((turn > FOLD_DEGREES).sum()))
     assert all(n == 0 for _, n in worst.values()), worst
 
@@ -933,11 +939,7 @@ def test_a_rising_lower_lid_folds_nothing_on_the_generic_head(models: Models, na
     a squint presses no skin over itself there: none folds on the symmetric generic
     head (with the rim turning fully near the margin, 14 triangles did)."""
     model = models("generic")
-    faces = np.asarray(model.geometry.faces, np.int64)
-    v = skin(model)
-    posed = v + skin_delta(model, {name: 1.0})
-    turn = turn_degrees(v, posed, faces)
-    turn[hidden_in_the_eyes(model, v, posed)] = 0.0
+    turn = seen_turns(model, skin_delta(model, {name: 1.0}))
     # Measured: at most 82 degrees.
     assert turn.max() < FOLD_DEGREES, turn.max()
 
@@ -1179,11 +1181,8 @@ CLIP_FOLDS_MEASURED = {
 )
 def test_clip_frames_fold_no_skin(models: Models, name: str) -> None:
     model = models("seed1")
-    faces = np.asarray(model.geometry.faces, np.int64)
-    v = skin(model)
     for k, d in enumerate(_clip_frames(model, name)):
-        turn = turn_degrees(v, v + d, faces)
-        turn[hidden_in_the_eyes(model, v, v + d)] = 0.0
+        turn = seen_turns(model, d)
         assert turn.max() <= FOLD_DEGREES, (f"frame {k}", turn.max(), (turn > FOLD_DEGREES).sum())
 
 

@@ -5,7 +5,7 @@
 //! here means a caller of the private module passed something else; the message names
 //! the argument and the caller's domain picks the exception class.
 
-use numpy::{PyReadonlyArray1, PyReadonlyArray2, PyReadonlyArray3, PyUntypedArrayMethods};
+use numpy::{PyReadonlyArray, PyReadonlyArray2, PyReadonlyArray3, PyUntypedArrayMethods};
 use pyo3::prelude::*;
 
 use crate::errors::{Domain, Failure};
@@ -27,8 +27,7 @@ where
         )
         .into());
     }
-    let flat = flat2(array, name, domain)?;
-    Ok(bytemuck::cast_slice(flat))
+    Ok(bytemuck::cast_slice(elements(array, name, domain)?))
 }
 
 /// An (n, R, C) array as `&[[[T; C]; R]]`.
@@ -48,10 +47,7 @@ where
         )
         .into());
     }
-    let flat = array
-        .as_slice()
-        .map_err(|_| Failure::new(domain, format!("{name}: must be C-contiguous")))?;
-    Ok(bytemuck::cast_slice(flat))
+    Ok(bytemuck::cast_slice(elements(array, name, domain)?))
 }
 
 /// A (T, n, 3) array as its shape and its rows (T · n of them).
@@ -68,26 +64,12 @@ pub(crate) fn row_sets<'a>(
         )
         .into());
     }
-    let flat = array
-        .as_slice()
-        .map_err(|_| Failure::new(domain, format!("{name}: must be C-contiguous")))?;
-    Ok((shape, bytemuck::cast_slice(flat)))
+    Ok((shape, bytemuck::cast_slice(elements(array, name, domain)?)))
 }
 
-/// A 1-D array as a slice.
-pub(crate) fn flat1<'a, T: numpy::Element>(
-    array: &'a PyReadonlyArray1<'_, T>,
-    name: &str,
-    domain: Domain,
-) -> PyResult<&'a [T]> {
-    Ok(array
-        .as_slice()
-        .map_err(|_| Failure::new(domain, format!("{name}: must be C-contiguous")))?)
-}
-
-/// A 2-D array's elements in row-major order.
-pub(crate) fn flat2<'a, T: numpy::Element>(
-    array: &'a PyReadonlyArray2<'_, T>,
+/// An array's elements in row-major order.
+pub(crate) fn elements<'a, T: numpy::Element, D: numpy::ndarray::Dimension>(
+    array: &'a PyReadonlyArray<'_, T, D>,
     name: &str,
     domain: Domain,
 ) -> PyResult<&'a [T]> {

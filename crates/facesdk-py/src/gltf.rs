@@ -8,7 +8,7 @@ use numpy::{
 use pyo3::prelude::*;
 use pyo3::types::PyBytes;
 
-use crate::arrays::{flat1, flat2, rows};
+use crate::arrays::{elements, rows};
 use crate::errors::{guarded, Domain, Failure, Raise};
 
 const DOMAIN: Domain = Domain::Export;
@@ -213,15 +213,15 @@ fn hold_array<'py>(py: Python<'py>, a: &GlbArray) -> PyResult<HeldArray<'py>> {
 fn array_data<'a>(name: &str, held: &'a HeldArray<'_>) -> PyResult<facesdk_gltf::ArrayData<'a>> {
     let what = format!("array {name:?}");
     Ok(match held {
-        HeldArray::F32(a) => facesdk_gltf::ArrayData::F32(flat1(a, &what, DOMAIN)?),
+        HeldArray::F32(a) => facesdk_gltf::ArrayData::F32(elements(a, &what, DOMAIN)?),
         HeldArray::F32Vec3(a) => {
             facesdk_gltf::ArrayData::F32Vec3(rows::<f32, 3>(a, &what, DOMAIN)?)
         }
-        HeldArray::U32(a) => facesdk_gltf::ArrayData::U32(flat1(a, &what, DOMAIN)?),
+        HeldArray::U32(a) => facesdk_gltf::ArrayData::U32(elements(a, &what, DOMAIN)?),
         HeldArray::U32Vec3(a) => {
             facesdk_gltf::ArrayData::U32Vec3(rows::<u32, 3>(a, &what, DOMAIN)?)
         }
-        HeldArray::U8(a) => facesdk_gltf::ArrayData::U8(flat1(a, &what, DOMAIN)?),
+        HeldArray::U8(a) => facesdk_gltf::ArrayData::U8(elements(a, &what, DOMAIN)?),
     })
 }
 
@@ -404,8 +404,8 @@ pub(crate) fn write_glb<'py>(
             let what = format!("animation {:?}", a.name);
             scene.animations.push(facesdk_gltf::Animation {
                 name: &a.name,
-                times: flat1(times, &what, DOMAIN)?,
-                weights: flat2(weights, &what, DOMAIN)?,
+                times: elements(times, &what, DOMAIN)?,
+                weights: elements(weights, &what, DOMAIN)?,
                 interpolation: if a.step {
                     facesdk_gltf::Interpolation::Step
                 } else {
@@ -524,7 +524,7 @@ pub(crate) fn simplify_mesh(
         let n = crate::arrays::rows::<f32, 3>(&normals, "normals", DOMAIN)?;
         let t = crate::arrays::rows::<f32, 2>(&uvs, "uvs", DOMAIN)?;
         let tri = crate::arrays::rows::<u32, 3>(&triangles, "triangles", DOMAIN)?;
-        let lock = crate::arrays::flat1(&locked, "locked", DOMAIN)?;
+        let lock = crate::arrays::elements(&locked, "locked", DOMAIN)?;
         for (name, len) in [
             ("normals", n.len()),
             ("uvs", t.len()),
@@ -567,7 +567,7 @@ pub(crate) fn gather_rows<'py>(
 ) -> PyResult<Bound<'py, numpy::PyArray3<f32>>> {
     guarded("gather_rows", || {
         let (shape, flat) = crate::arrays::row_sets(&targets, "targets", DOMAIN)?;
-        let keep = flat1(&keep, "keep", DOMAIN)?;
+        let keep = elements(&keep, "keep", DOMAIN)?;
         let out = numpy::PyArray3::<f32>::zeros(py, [shape[0], keep.len(), 3], false);
         {
             let mut w = out.readwrite();

@@ -7,7 +7,7 @@ use numpy::{
 };
 use pyo3::prelude::*;
 
-use crate::arrays::{flat1, mats, rows};
+use crate::arrays::{elements, mats, rows};
 use crate::errors::{guarded, Domain, Failure, Raise};
 
 const DOMAIN: Domain = Domain::Reconstruction;
@@ -16,7 +16,10 @@ fn marks(
     view: &PyReadonlyArray1<'_, u32>,
     point: &PyReadonlyArray1<'_, u32>,
 ) -> PyResult<Vec<Mark>> {
-    let (v, p) = (flat1(view, "view", DOMAIN)?, flat1(point, "point", DOMAIN)?);
+    let (v, p) = (
+        elements(view, "view", DOMAIN)?,
+        elements(point, "point", DOMAIN)?,
+    );
     if v.len() != p.len() {
         return Err(Failure::new(
             DOMAIN,
@@ -104,7 +107,7 @@ pub(crate) fn paper_iteration(
         let p = rows::<f64, 2>(&p, "p", DOMAIN)?;
         let q0 = rows::<f64, 2>(&q0, "q0", DOMAIN)?;
         let marks = marks(&view, &point)?;
-        let focal = flat1(&focal, "focal", DOMAIN)?;
+        let focal = elements(&focal, "focal", DOMAIN)?;
         let start = Affine {
             m: mats::<2, 3>(&m, "m", DOMAIN)?.to_vec(),
             t: rows::<f64, 2>(&t, "t", DOMAIN)?.to_vec(),
@@ -190,12 +193,12 @@ pub(crate) fn bundle_adjust(
         let uv = rows::<f64, 2>(&uv, "uv", DOMAIN)?;
         let marks = marks(&view, &point)?;
         let principal = rows::<f64, 2>(&principal, "principal", DOMAIN)?;
-        let free = flat1(&focal_free, "focal_free", DOMAIN)?;
+        let free = elements(&focal_free, "focal_free", DOMAIN)?;
         let mut state = BundleState {
             rotations: mats::<3, 3>(&rotations, "rotations", DOMAIN)?.to_vec(),
             translations: rows::<f64, 3>(&translations, "translations", DOMAIN)?.to_vec(),
             points: rows::<f64, 3>(&points, "points", DOMAIN)?.to_vec(),
-            focal: flat1(&focal, "focal", DOMAIN)?.to_vec(),
+            focal: elements(&focal, "focal", DOMAIN)?.to_vec(),
         };
         let options = BundleOptions {
             cauchy_scale,

@@ -10,7 +10,7 @@ use numpy::{
 };
 use pyo3::prelude::*;
 
-use crate::arrays::{flat1, rows};
+use crate::arrays::{elements, rows};
 use crate::errors::{guarded, Domain, Failure, Raise};
 
 const DOMAIN: Domain = Domain::Adaptation;
@@ -75,8 +75,8 @@ pub(crate) fn attach(
         let f = rows::<u32, 3>(&faces, "faces", DOMAIN)?;
         let sides = match (&node_sides, &triangle_sides) {
             (Some(n), Some(t)) => Some(facesdk_rig::Sides {
-                nodes: flat1(n, "node_sides", DOMAIN)?,
-                triangles: flat1(t, "triangle_sides", DOMAIN)?,
+                nodes: elements(n, "node_sides", DOMAIN)?,
+                triangles: elements(t, "triangle_sides", DOMAIN)?,
             }),
             (None, None) => None,
             _ => {
@@ -128,11 +128,11 @@ pub(crate) fn deform<'py>(
     out: Option<Bound<'py, PyArray2<f32>>>,
 ) -> PyResult<Bound<'py, PyArray2<f32>>> {
     guarded("deform", || {
-        let tri = flat1(&triangle, "triangle", DOMAIN)?;
+        let tri = elements(&triangle, "triangle", DOMAIN)?;
         let att = AttachmentRef {
             triangle: tri,
             weights: rows::<f32, 3>(&weights, "weights", DOMAIN)?,
-            distance: flat1(&distance, "distance", DOMAIN)?,
+            distance: elements(&distance, "distance", DOMAIN)?,
             control_nodes,
             welds: match &welds {
                 Some(w) => rows::<u32, 2>(w, "welds", DOMAIN)?,
@@ -316,9 +316,9 @@ pub(crate) fn morph_targets(
         };
         let rig = facesdk_rig::MorphRig {
             attachment: AttachmentRef {
-                triangle: flat1(&triangle, "triangle", DOMAIN)?,
+                triangle: elements(&triangle, "triangle", DOMAIN)?,
                 weights: rows::<f32, 3>(&weights, "weights", DOMAIN)?,
-                distance: flat1(&distance, "distance", DOMAIN)?,
+                distance: elements(&distance, "distance", DOMAIN)?,
                 control_nodes: c.len(),
                 welds: rows::<u32, 2>(&welds, "welds", DOMAIN)?,
             },
@@ -334,7 +334,7 @@ pub(crate) fn morph_targets(
             up: Vec3::from_array(up),
         };
         let skip_shape = smooth_skip.shape();
-        let skip_flat = crate::arrays::flat2(&smooth_skip, "smooth_skip", DOMAIN)?;
+        let skip_flat = crate::arrays::elements(&smooth_skip, "smooth_skip", DOMAIN)?;
         let skips: Vec<&[bool]> = if skip_shape[0] == 0 || skip_shape[1] == 0 {
             Vec::new()
         } else {
@@ -354,7 +354,7 @@ pub(crate) fn morph_targets(
                     )
                     .into());
                 }
-                Some((sh[0], crate::arrays::flat2(m, "mix", DOMAIN)?))
+                Some((sh[0], crate::arrays::elements(m, "mix", DOMAIN)?))
             }
             None => None,
         };
@@ -415,7 +415,7 @@ pub(crate) fn mix_rows<'py>(
 ) -> PyResult<Vec<Bound<'py, PyArray3<f32>>>> {
     guarded("mix_rows", || {
         let m = mix.shape();
-        let weights = crate::arrays::flat2(&mix, "mix", DOMAIN)?;
+        let weights = crate::arrays::elements(&mix, "mix", DOMAIN)?;
         let mut out = Vec::with_capacity(bases.len());
         for (b, basis) in bases.iter().enumerate() {
             let (shape, flat) = crate::arrays::row_sets(basis, &format!("bases[{b}]"), DOMAIN)?;

@@ -7,7 +7,7 @@ use numpy::{
 };
 use pyo3::prelude::*;
 
-use crate::arrays::{flat2, rows};
+use crate::arrays::{elements, rows};
 use crate::errors::{guarded, Domain, Failure, Raise};
 
 const DOMAIN: Domain = Domain::Texture;
@@ -84,7 +84,7 @@ pub(crate) fn sample_texels(
             height,
         };
         let depth_map = facesdk_render::DepthMap {
-            depth: flat2(&depth, "depth", DOMAIN)?,
+            depth: elements(&depth, "depth", DOMAIN)?,
             width: size(dshape[1], "depth")?,
             height: size(dshape[0], "depth")?,
             scale: depth_scale,

@@ -129,9 +129,7 @@ def _ending(
     ``toward`` side (-1: smaller azimuths), the corner included."""
     a, e = margin
     keep = (a - az) * toward < 0
-    a, e = np.append(a[keep], az), np.append(e[keep], el)
-    order = np.argsort(a)
-    return a[order], e[order]
+    return _by_azimuth(np.append(a[keep], az), np.append(e[keep], el))
 
 
 @dataclass(frozen=True)
