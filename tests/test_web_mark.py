@@ -232,7 +232,8 @@ def test_the_server_refuses_what_it_must(folder: Path, tmp_path: Path) -> None:
         assert _raw(s, f"/{t}/photos/front.jpg")[0] == 200
         assert _raw(s, "/")[0] == 403
         assert _raw(s, "/mark")[0] == 403
-        assert _raw(s, f"/{t[:-1]}x/mark")[0] == 403
+        wrong = t[:-1] + ("y" if t[-1] == "x" else "x")  # one character off, never the token
+        assert _raw(s, f"/{wrong}/mark")[0] == 403
         assert _raw(s, f"/{t}x/mark")[0] == 403
         assert _raw(s, f"/{t}/mark", host="evil.example:80")[0] == 403
         assert _raw(s, f"/{t}/mark", host=f"evil.example:{s.port}")[0] == 403
