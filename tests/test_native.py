@@ -112,3 +112,71 @@ def test_srgb_conversions_are_the_renderer_s() -> None:
     np.testing.assert_array_equal(_core.linear_to_srgb8(linear), bytes_)
     clipped = _core.linear_to_srgb8(np.array([-1.0, 2.0, np.nan], np.float32))
     assert clipped.tolist() == [0, 255, 0]
+
+
+def test_the_morph_builder_makes_each_target_as_the_deformation_does() -> None:
+    # A subdivided octahedron's skin 20 % outside a coarse one; each target added is
+    # made on the native threads while more are added, and comes back in order.
+    v = np.array([[1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1], [0, 0, -1]], np.float32)
+    f = np.array(
+        [[0, 2, 4], [2, 1, 4], [1, 3, 4], [3, 0, 4], [2, 0, 5], [1, 2, 5], [3, 1, 5], [0, 3, 5]],
+        np.uint32,
+    )
+    edges = sorted(
+        {
+            (min(a, b), max(a, b))
+            for t in f.tolist()
+            for a, b in ((t[0], t[1]), (t[1], t[2]), (t[2], t[0]))
+        }
+    )
+    mid = {e: 6 + k for k, e in enumerate(edges)}
+    points = np.concatenate([v, [(v[a] + v[b]) / 2 for a, b in edges]])
+    skin = (1.2 * points / np.linalg.norm(points, axis=1, keepdims=True)).astype(np.float32)
+    faces = []
+    for a, b, c in f.tolist():
+        ab, bc, ca = (mid[(min(x, y), max(x, y))] for x, y in ((a, b), (b, c), (c, a)))
+        faces += [[a, ab, ca], [ab, b, bc], [ca, bc, c], [ab, bc, ca]]
+    skin_faces = np.array(faces, np.uint32)
+    att = _core.attach(skin, v, f)
+    none2 = np.zeros((0, 2), np.uint32)
+    builder = _core.MorphBuilder(
+        att.triangle, att.weights, att.distance, v, f, none2, skin_faces, none2, none2,
+        iterations=0, strength=0.5,
+    )  # fmt: skip
+    rng = np.random.default_rng(3)
+    moves = [rng.normal(0, 0.05, v.shape).astype(np.float32) for _ in range(5)]
+    moves[2][:] = 0.0
+    assert [builder.add(d) for d in moves] == list(range(5))
+    out = builder.finish()
+    neutral = _core.deform(att.triangle, att.weights, att.distance, 6, v, f)
+    for d, got in zip(moves, out.positions, strict=True):
+        want = _core.deform(att.triangle, att.weights, att.distance, 6, v + d, f) - neutral
+        want[np.linalg.norm(want, axis=1) < 2e-5] = 0.0  # what counts as still
+        np.testing.assert_allclose(got, want, atol=1e-6)
+    assert not out.positions[2].any() and not out.normals[2].any()
+    assert np.abs(out.normals[0]).max() > 0.01
+    # A new batch starts after each finish; with a mix, the weighted sums.
+    builder.add(moves[0])
+    builder.add(moves[1])
+    mixed = builder.finish(np.array([[1.0, 0.0], [0.5, 2.0]], np.float32))
+    np.testing.assert_array_equal(mixed.positions[0], out.positions[0])
+    np.testing.assert_allclose(
+        mixed.positions[1], 0.5 * out.positions[0] + 2.0 * out.positions[1], atol=1e-7
+    )
+    assert builder.finish().positions.shape == (0, len(skin), 3)
+    with pytest.raises(AdaptationError, match="displacement"):
+        builder.add(np.zeros((5, 3), np.float32))
+    bad = moves[0].copy()
+    bad[4, 1] = np.nan
+    with pytest.raises(AdaptationError, match="vertex 4"):
+        builder.add(bad)
+    with pytest.raises(AdaptationError, match="skip"):
+        builder.add(moves[0], np.zeros(3, bool))
+    builder.add(moves[0])
+    with pytest.raises(AdaptationError, match=r"mix: expected shape \(W, 1\)"):
+        builder.finish(np.ones((1, 2), np.float32))
+    with pytest.raises(AdaptationError, match="strength"):
+        _core.MorphBuilder(
+            att.triangle, att.weights, att.distance, v, f, none2, skin_faces, none2, none2,
+            iterations=3, strength=1.5,
+        )  # fmt: skip

@@ -20,6 +20,7 @@ __all__ = [
     "GlbMesh",
     "GlbPrimitive",
     "GlobalFitResult",
+    "MorphBuilder",
     "MorphTargets",
     "PaperBranch",
     "PaperIteration",
@@ -36,7 +37,6 @@ __all__ = [
     "global_fit",
     "linear_to_srgb8",
     "mix_rows",
-    "morph_targets",
     "moving_vertices",
     "optimize_order",
     "paper_iteration",
@@ -321,30 +321,39 @@ def deform(
 ) -> _F32:
     """The geometry nodes for moved control nodes (§2.4), into ``out`` when given."""
 
-def morph_targets(
-    triangle: _U32,
-    weights: _F32,
-    distance: _F32,
-    control: _F32,
-    control_faces: _U32,
-    welds: _U32,
-    skin_faces: _U32,
-    normal_welds: _U32,
-    smooth_welds: _U32,
-    smooth_skip: NDArray[np.bool_],
-    displacements: _F32,
-    *,
-    iterations: int,
-    strength: float,
-    mix: _F32 | None = None,
-    contacts: _U32 | None = None,
-    up: tuple[float, float, float] | list[float] = ...,
-    contact: list[bool] = ...,
-) -> MorphTargets:
-    """The skin's morph targets for control displacements (T, K, 3), in parallel;
-    with ``mix`` (W, T), the W weighted sums of them instead; ``contacts`` (n, 2)
-    upper/lower skin pairs that the targets flagged in ``contact`` keep from crossing
-    along ``up`` through the smoothing."""
+class MorphBuilder:
+    """The skin's morph targets (§2.4), each made on the native threads as soon as it
+    is added, while the caller goes on; ``finish`` waits for them."""
+
+    def __init__(
+        self,
+        triangle: _U32,
+        weights: _F32,
+        distance: _F32,
+        control: _F32,
+        control_faces: _U32,
+        welds: _U32,
+        skin_faces: _U32,
+        normal_welds: _U32,
+        smooth_welds: _U32,
+        *,
+        iterations: int,
+        strength: float,
+        contacts: _U32 | None = None,
+        up: tuple[float, float, float] | list[float] = ...,
+    ) -> None: ...
+    def add(
+        self,
+        displacement: _F32,
+        skip: NDArray[np.bool_] | None = None,
+        contact: bool = False,
+    ) -> int:
+        """Starts the target of a control displacement (K, 3), smoothing leaving out the
+        skin flagged in ``skip`` (n,) and keeping the lips in contact (``contacts``
+        along ``up``) when ``contact``; its index in this batch."""
+    def finish(self, mix: _F32 | None = None) -> MorphTargets:
+        """Every target added since the last finish (T, n, 3), or with ``mix`` (W, T)
+        their weighted sums; the builder then starts a new batch."""
 
 def mix_rows(bases: list[_F32], mix: _F32) -> list[_F32]:
     """For each basis (T, n_i, 3), its weighted sums (W, n_i, 3) by ``mix`` (W, T), in

@@ -148,6 +148,36 @@ pub(crate) fn quiet_panics() {
     });
 }
 
+/// Runs native work that a binding handed to the thread pool (it returns before the
+/// work ends): a panic in it comes back as the message of the `InternalError` that
+/// [`Bug::raise`] makes, held back from stderr as in [`guarded`].
+pub(crate) fn caught<T>(routine: &str, body: impl FnOnce() -> T) -> Result<T, Bug> {
+    let _running = Running::start();
+    catch_unwind(AssertUnwindSafe(body)).map_err(|payload| Bug(bug_message(routine, &*payload)))
+}
+
+/// A panic caught by [`caught`]: its message.
+#[derive(Debug)]
+pub(crate) struct Bug(String);
+
+impl Bug {
+    pub(crate) fn raise<T>(self) -> PyResult<T> {
+        Err(InternalError::new_err(self.0))
+    }
+}
+
+fn bug_message(routine: &str, payload: &(dyn std::any::Any + Send)) -> String {
+    let what = payload
+        .downcast_ref::<&str>()
+        .map(|s| (*s).to_string())
+        .or_else(|| payload.downcast_ref::<String>().cloned())
+        .unwrap_or_else(|| "no message".into());
+    format!(
+        "facesdk bug: the native routine {routine} failed ({what}); please report it with \
+         the input that caused it"
+    )
+}
+
 fn guarded_with<T>(
     routine: &str,
     body: impl FnOnce() -> PyResult<T>,
@@ -156,17 +186,7 @@ fn guarded_with<T>(
     let _running = Running::start();
     match catch_unwind(AssertUnwindSafe(body)) {
         Ok(result) => result,
-        Err(payload) => {
-            let what = payload
-                .downcast_ref::<&str>()
-                .map(|s| (*s).to_string())
-                .or_else(|| payload.downcast_ref::<String>().cloned())
-                .unwrap_or_else(|| "no message".into());
-            Err(bug(format!(
-                "facesdk bug: the native routine {routine} failed ({what}); please report \
-                 it with the input that caused it"
-            )))
-        }
+        Err(payload) => Err(bug(bug_message(routine, &*payload))),
     }
 }
 
@@ -197,6 +217,20 @@ mod tests {
                 3
             );
         });
+    }
+
+    #[test]
+    fn a_panic_in_pool_work_comes_back_as_a_bug_naming_the_routine() {
+        let _one = SERIAL
+            .lock()
+            .unwrap_or_else(std::sync::PoisonError::into_inner);
+        let outcome = std::thread::spawn(|| caught("job", || -> u32 { panic!("boom") }))
+            .join()
+            .expect("the panic stays inside caught");
+        let Bug(text) = outcome.unwrap_err();
+        assert!(text.contains("job") && text.contains("boom") && text.contains("bug"));
+        assert_eq!(caught("job", || 3).unwrap(), 3);
+        assert_eq!(GUARDED.load(Ordering::SeqCst), 0);
     }
 
     #[test]

@@ -28,6 +28,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<rig::AttachResult>()?;
     m.add_class::<rig::GlobalFitResult>()?;
     m.add_class::<rig::MorphTargets>()?;
+    m.add_class::<rig::MorphBuilder>()?;
     m.add_class::<render::RenderResult>()?;
     m.add_class::<texture::TexelSamples>()?;
     m.add_class::<gltf::GlbPrimitive>()?;
@@ -44,7 +45,6 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(rig::attach, m)?)?;
     m.add_function(wrap_pyfunction!(rig::deform, m)?)?;
     m.add_function(wrap_pyfunction!(rig::global_fit, m)?)?;
-    m.add_function(wrap_pyfunction!(rig::morph_targets, m)?)?;
     m.add_function(wrap_pyfunction!(rig::mix_rows, m)?)?;
     m.add_function(wrap_pyfunction!(render::render_mesh, m)?)?;
     m.add_function(wrap_pyfunction!(render::srgb8_to_linear, m)?)?;

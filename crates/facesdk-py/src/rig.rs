@@ -1,9 +1,11 @@
 //! Bindings of `facesdk-rig`: control normals, attachment (§2.3), deformation (§2.4)
 //! and the global fit (§2.2).
 
-use facesdk_rig::{AttachmentRef, FivePoints};
+use std::sync::{Arc, Condvar, Mutex, MutexGuard, PoisonError};
+
+use facesdk_rig::{AttachmentRef, FivePoints, MorphTarget, Morpher, RigError, Smoothing};
 use glam::{DVec3, Vec3};
-use numpy::ndarray::{Array1, Array2, Array3};
+use numpy::ndarray::{Array1, Array2};
 use numpy::{
     IntoPyArray, PyArray1, PyArray2, PyArray3, PyArrayMethods, PyReadonlyArray1, PyReadonlyArray2,
     PyReadonlyArray3, PyUntypedArrayMethods,
@@ -11,7 +13,7 @@ use numpy::{
 use pyo3::prelude::*;
 
 use crate::arrays::{elements, rows};
-use crate::errors::{guarded, Domain, Failure, Raise};
+use crate::errors::{caught, guarded, Bug, Domain, Failure, Raise};
 
 const DOMAIN: Domain = Domain::Adaptation;
 
@@ -263,107 +265,166 @@ pub(crate) struct MorphTargets {
     normals: Py<PyArray3<f32>>,
 }
 
-/// The skin's morph targets for control displacements (T, K, 3), in parallel (§2.4).
-#[pyfunction]
-#[pyo3(signature = (
-    triangle, weights, distance, control, control_faces, welds, skin_faces, normal_welds,
-    smooth_welds, smooth_skip, displacements, *, iterations, strength, mix=None,
-    contacts=None, up=[0.0, 1.0, 0.0], contact=Vec::new()
-))]
-#[allow(clippy::too_many_arguments)]
-pub(crate) fn morph_targets(
-    py: Python<'_>,
-    triangle: PyReadonlyArray1<'_, u32>,
-    weights: PyReadonlyArray2<'_, f32>,
-    distance: PyReadonlyArray1<'_, f32>,
-    control: PyReadonlyArray2<'_, f32>,
-    control_faces: PyReadonlyArray2<'_, u32>,
-    welds: PyReadonlyArray2<'_, u32>,
-    skin_faces: PyReadonlyArray2<'_, u32>,
-    normal_welds: PyReadonlyArray2<'_, u32>,
-    smooth_welds: PyReadonlyArray2<'_, u32>,
-    smooth_skip: PyReadonlyArray2<'_, bool>,
-    displacements: PyReadonlyArray3<'_, f32>,
-    iterations: usize,
-    strength: f32,
-    mix: Option<PyReadonlyArray2<'_, f32>>,
-    contacts: Option<PyReadonlyArray2<'_, u32>>,
-    up: [f32; 3],
-    contact: Vec<bool>,
-) -> PyResult<MorphTargets> {
-    guarded("morph_targets", || {
-        let c = vec3s(&control, "control")?;
-        let shape = displacements.shape();
-        if shape[1] != c.len() || shape[2] != 3 {
-            return Err(Failure::new(
-                DOMAIN,
-                format!(
-                    "displacements: expected shape (T, {}, 3), got {shape:?}",
-                    c.len()
-                ),
-            )
-            .into());
-        }
-        let flat: &[Vec3] = bytemuck::cast_slice(
-            displacements
-                .as_slice()
-                .map_err(|_| Failure::new(DOMAIN, "displacements: must be C-contiguous"))?,
-        );
-        let each: Vec<&[Vec3]> = if c.is_empty() {
-            vec![&[]; shape[0]]
-        } else {
-            flat.chunks(c.len()).collect()
-        };
-        let rig = facesdk_rig::MorphRig {
-            attachment: AttachmentRef {
-                triangle: elements(&triangle, "triangle", DOMAIN)?,
-                weights: rows::<f32, 3>(&weights, "weights", DOMAIN)?,
-                distance: elements(&distance, "distance", DOMAIN)?,
-                control_nodes: c.len(),
-                welds: rows::<u32, 2>(&welds, "welds", DOMAIN)?,
-            },
-            control: c,
-            control_faces: rows::<u32, 3>(&control_faces, "control_faces", DOMAIN)?,
-            skin_faces: rows::<u32, 3>(&skin_faces, "skin_faces", DOMAIN)?,
-            normal_welds: rows::<u32, 2>(&normal_welds, "normal_welds", DOMAIN)?,
-            smooth_welds: rows::<u32, 2>(&smooth_welds, "smooth_welds", DOMAIN)?,
-            contacts: match &contacts {
-                Some(c) => rows::<u32, 2>(c, "contacts", DOMAIN)?,
-                None => &[],
-            },
-            up: Vec3::from_array(up),
-        };
-        let skip_shape = smooth_skip.shape();
-        let skip_flat = crate::arrays::elements(&smooth_skip, "smooth_skip", DOMAIN)?;
-        let skips: Vec<&[bool]> = if skip_shape[0] == 0 || skip_shape[1] == 0 {
-            Vec::new()
-        } else {
-            skip_flat.chunks(skip_shape[1]).collect()
-        };
-        let smoothing = facesdk_rig::Smoothing {
-            iterations,
-            strength,
-        };
-        let mix = match &mix {
-            Some(m) => {
-                let sh = m.shape();
-                if sh[1] != shape[0] {
-                    return Err(Failure::new(
-                        DOMAIN,
-                        format!("mix: expected shape (W, {}), got {sh:?}", shape[0]),
-                    )
-                    .into());
+/// What happened to each target added to a [`MorphBuilder`] since its last finish.
+#[derive(Default)]
+struct Batch {
+    /// One per target, in the order added: `None` while it is being made.
+    made: Vec<Option<Result<Result<MorphTarget, RigError>, Bug>>>,
+    /// Targets still being made.
+    pending: usize,
+}
+
+/// The skin's morph targets (§2.4), each made on the native threads as soon as it is
+/// added, while the caller goes on (with the next target's control displacement);
+/// `finish` waits for them and hands them back, or their weighted sums.
+#[pyclass(frozen, module = "facesdk._core")]
+pub(crate) struct MorphBuilder {
+    morpher: Arc<Morpher>,
+    batch: Arc<(Mutex<Batch>, Condvar)>,
+}
+
+fn lock(batch: &Mutex<Batch>) -> MutexGuard<'_, Batch> {
+    batch.lock().unwrap_or_else(PoisonError::into_inner)
+}
+
+#[pymethods]
+impl MorphBuilder {
+    #[new]
+    #[pyo3(signature = (
+        triangle, weights, distance, control, control_faces, welds, skin_faces, normal_welds,
+        smooth_welds, *, iterations, strength, contacts=None, up=[0.0, 1.0, 0.0]
+    ))]
+    #[allow(clippy::too_many_arguments)]
+    fn new(
+        py: Python<'_>,
+        triangle: PyReadonlyArray1<'_, u32>,
+        weights: PyReadonlyArray2<'_, f32>,
+        distance: PyReadonlyArray1<'_, f32>,
+        control: PyReadonlyArray2<'_, f32>,
+        control_faces: PyReadonlyArray2<'_, u32>,
+        welds: PyReadonlyArray2<'_, u32>,
+        skin_faces: PyReadonlyArray2<'_, u32>,
+        normal_welds: PyReadonlyArray2<'_, u32>,
+        smooth_welds: PyReadonlyArray2<'_, u32>,
+        iterations: usize,
+        strength: f32,
+        contacts: Option<PyReadonlyArray2<'_, u32>>,
+        up: [f32; 3],
+    ) -> PyResult<Self> {
+        guarded("MorphBuilder", || {
+            let c = vec3s(&control, "control")?;
+            let rig = facesdk_rig::MorphRig {
+                attachment: AttachmentRef {
+                    triangle: elements(&triangle, "triangle", DOMAIN)?,
+                    weights: rows::<f32, 3>(&weights, "weights", DOMAIN)?,
+                    distance: elements(&distance, "distance", DOMAIN)?,
+                    control_nodes: c.len(),
+                    welds: rows::<u32, 2>(&welds, "welds", DOMAIN)?,
+                },
+                control: c,
+                control_faces: rows::<u32, 3>(&control_faces, "control_faces", DOMAIN)?,
+                skin_faces: rows::<u32, 3>(&skin_faces, "skin_faces", DOMAIN)?,
+                normal_welds: rows::<u32, 2>(&normal_welds, "normal_welds", DOMAIN)?,
+                smooth_welds: rows::<u32, 2>(&smooth_welds, "smooth_welds", DOMAIN)?,
+                contacts: match &contacts {
+                    Some(c) => rows::<u32, 2>(c, "contacts", DOMAIN)?,
+                    None => &[],
+                },
+                up: Vec3::from_array(up),
+            };
+            let smoothing = Smoothing {
+                iterations,
+                strength,
+            };
+            let morpher = py.detach(|| Morpher::new(&rig, smoothing)).raise()?;
+            Ok(Self {
+                morpher: Arc::new(morpher),
+                batch: Arc::default(),
+            })
+        })
+    }
+
+    /// Starts the target of `displacement` (K, 3), smoothing leaving out the skin
+    /// flagged in `skip` (n,) and keeping the lips in contact when `contact`; returns
+    /// its index among the targets of this batch.
+    #[pyo3(signature = (displacement, skip=None, contact=false))]
+    fn add(
+        &self,
+        displacement: PyReadonlyArray2<'_, f32>,
+        skip: Option<PyReadonlyArray1<'_, bool>>,
+        contact: bool,
+    ) -> PyResult<usize> {
+        guarded("MorphBuilder.add", || {
+            let d = vec3s(&displacement, "displacement")?.to_vec();
+            let skip = match &skip {
+                Some(s) => elements(s, "skip", DOMAIN)?.to_vec(),
+                None => Vec::new(),
+            };
+            self.morpher.check(&d, &skip).raise()?;
+            let index = {
+                let mut b = lock(&self.batch.0);
+                b.made.push(None);
+                b.pending += 1;
+                b.made.len() - 1
+            };
+            let morpher = Arc::clone(&self.morpher);
+            let batch = Arc::clone(&self.batch);
+            rayon::spawn(move || {
+                let made = caught("MorphBuilder.add", || morpher.target(&d, &skip, contact));
+                let (state, done) = &*batch;
+                let mut b = lock(state);
+                b.made[index] = Some(made);
+                b.pending -= 1;
+                done.notify_all();
+            });
+            Ok(index)
+        })
+    }
+
+    /// Waits for every target added since the last finish and hands them back (T, n,
+    /// 3), or with `mix` (W, T) their W weighted sums; the builder then starts a new
+    /// batch.
+    #[pyo3(signature = (mix=None))]
+    fn finish(
+        &self,
+        py: Python<'_>,
+        mix: Option<PyReadonlyArray2<'_, f32>>,
+    ) -> PyResult<MorphTargets> {
+        guarded("MorphBuilder.finish", || {
+            let made = py.detach(|| {
+                let (state, done) = &*self.batch;
+                let mut b = lock(state);
+                while b.pending > 0 {
+                    b = done.wait(b).unwrap_or_else(PoisonError::into_inner);
                 }
-                Some((sh[0], crate::arrays::elements(m, "mix", DOMAIN)?))
+                std::mem::take(&mut b.made)
+            });
+            let mut targets = Vec::with_capacity(made.len());
+            for m in made {
+                match m {
+                    Some(Ok(t)) => targets.push(t.raise()?),
+                    Some(Err(bug)) => return bug.raise(),
+                    None => unreachable!("a finished batch has every target made"),
+                }
             }
-            None => None,
-        };
-        let n = rig.attachment.triangle.len();
-        if let Some((outputs, weights)) = mix {
-            // The weighted sums straight into the arrays handed back.
+            let n = self.morpher.skin_nodes();
+            let outputs = match &mix {
+                Some(m) => {
+                    let sh = m.shape();
+                    if sh[1] != targets.len() {
+                        return Err(Failure::new(
+                            DOMAIN,
+                            format!("mix: expected shape (W, {}), got {sh:?}", targets.len()),
+                        )
+                        .into());
+                    }
+                    sh[0]
+                }
+                None => targets.len(),
+            };
             let positions = PyArray3::<f32>::zeros(py, [outputs, n, 3], false);
             let normals = PyArray3::<f32>::zeros(py, [outputs, n, 3], false);
-            {
+            if outputs > 0 && n > 0 {
                 let mut pw = positions.readwrite();
                 let mut nw = normals.readwrite();
                 let p: &mut [Vec3] = bytemuck::cast_slice_mut(
@@ -372,37 +433,26 @@ pub(crate) fn morph_targets(
                 let nr: &mut [Vec3] = bytemuck::cast_slice_mut(
                     nw.as_slice_mut().map_err(|e| Failure::new(DOMAIN, e))?,
                 );
-                py.detach(|| {
-                    let targets =
-                        facesdk_rig::morph_targets(&rig, &each, &skips, &contact, smoothing)?;
-                    facesdk_rig::mix_targets(&targets, weights, p, nr)
-                })
-                .raise()?;
+                match &mix {
+                    Some(m) => {
+                        let weights = elements(m, "mix", DOMAIN)?;
+                        py.detach(|| facesdk_rig::mix_targets(&targets, weights, p, nr))
+                            .raise()?;
+                    }
+                    None => {
+                        for (k, t) in targets.iter().enumerate() {
+                            p[k * n..(k + 1) * n].copy_from_slice(&t.positions);
+                            nr[k * n..(k + 1) * n].copy_from_slice(&t.normals);
+                        }
+                    }
+                }
             }
-            return Ok(MorphTargets {
+            Ok(MorphTargets {
                 positions: positions.unbind(),
                 normals: normals.unbind(),
-            });
-        }
-        let targets = py
-            .detach(|| facesdk_rig::morph_targets(&rig, &each, &skips, &contact, smoothing))
-            .raise()?;
-        let pack =
-            |get: fn(&facesdk_rig::MorphTarget) -> &Vec<Vec3>| -> PyResult<Py<PyArray3<f32>>> {
-                let mut out = Vec::with_capacity(targets.len() * n * 3);
-                for t in &targets {
-                    out.extend_from_slice(bytemuck::cast_slice::<Vec3, f32>(get(t)));
-                }
-                Ok(Array3::from_shape_vec((targets.len(), n, 3), out)
-                    .map_err(|e| Failure::new(DOMAIN, e))?
-                    .into_pyarray(py)
-                    .unbind())
-            };
-        Ok(MorphTargets {
-            positions: pack(|t| &t.positions)?,
-            normals: pack(|t| &t.normals)?,
+            })
         })
-    })
+    }
 }
 
 /// For each basis of displacements (T, n_i, 3) in `bases`, its weighted sums

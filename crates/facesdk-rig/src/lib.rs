@@ -29,4 +29,4 @@ pub use deform::{deform, deform_into, validate_attachment};
 pub use error::RigError;
 pub use global::{global_fit, FivePoints, GlobalFit};
 pub use mesh::{control_normals, control_normals_welded, validate_mesh};
-pub use morph::{mix_rows, mix_targets, morph_targets, MorphRig, MorphTarget, Smoothing};
+pub use morph::{mix_rows, mix_targets, morph_targets, MorphRig, MorphTarget, Morpher, Smoothing};

@@ -225,22 +225,22 @@ fn levels(d: &[Vec3], topo: &Topology, skip: &[bool], partners: &Lists, limit: u
 /// Skin vertex pairs that share their values within a smoothing pass: the welds (one
 /// point of the surface) and, in a target that keeps the lips in contact, the contact
 /// pairs; and the same as each vertex's partners.
-struct Shared<'a> {
-    welds: &'a [[u32; 2]],
-    contacts: &'a [[u32; 2]],
+struct Shared {
+    welds: Vec<[u32; 2]>,
+    contacts: Vec<[u32; 2]>,
     partners: Lists,
 }
 
-impl<'a> Shared<'a> {
-    fn new(n: usize, welds: &'a [[u32; 2]], contacts: &'a [[u32; 2]]) -> Self {
+impl Shared {
+    fn new(n: usize, welds: &[[u32; 2]], contacts: &[[u32; 2]]) -> Self {
         let mut pairs = Vec::with_capacity(2 * (welds.len() + contacts.len()));
         for &[a, b] in welds.iter().chain(contacts) {
             pairs.push((a, b));
             pairs.push((b, a));
         }
         Self {
-            welds,
-            contacts,
+            welds: welds.to_vec(),
+            contacts: contacts.to_vec(),
             partners: Lists::from_pairs(n, &pairs),
         }
     }
@@ -256,14 +256,7 @@ fn hold_contact(d: &mut [Vec3], contacts: &[[u32; 2]], up: Vec3) {
     }
 }
 
-fn smooth(
-    d: &mut [Vec3],
-    topo: &Topology,
-    shared: &Shared<'_>,
-    skip: &[bool],
-    up: Vec3,
-    s: Smoothing,
-) {
+fn smooth(d: &mut [Vec3], topo: &Topology, shared: &Shared, skip: &[bool], up: Vec3, s: Smoothing) {
     let mut region = active(d, topo, skip, s.iterations);
     if region.is_empty() {
         return;
@@ -286,8 +279,8 @@ fn smooth(
             &region[..upto],
             &mut next,
             skip,
-            shared.welds,
-            shared.contacts,
+            &shared.welds,
+            &shared.contacts,
             up,
             s.strength,
         );
@@ -417,6 +410,12 @@ struct Locality {
     riders: Lists,
     /// Each control node's weld partner, or `u32::MAX`.
     partner: Vec<u32>,
+    /// The neutral control nodes and the control triangles.
+    control: Vec<Vec3>,
+    control_faces: Vec<[u32; 3]>,
+    /// Each skin node's barycentric weights and distance on its control triangle.
+    weights: Vec<[f32; 3]>,
+    distance: Vec<f32>,
 }
 
 impl Locality {
@@ -450,11 +449,15 @@ impl Locality {
             around: Lists::from_pairs(k, &corner_pairs),
             riders: Lists::from_pairs(rig.control_faces.len(), &riding),
             partner,
+            control: rig.control.to_vec(),
+            control_faces: rig.control_faces.to_vec(),
+            weights: rig.attachment.weights.to_vec(),
+            distance: rig.attachment.distance.to_vec(),
         })
     }
 
     /// The skin's displacement for the control displacement `d`.
-    fn delta(&self, rig: &MorphRig<'_>, d: &[Vec3], neutral: &[Vec3]) -> Vec<Vec3> {
+    fn delta(&self, d: &[Vec3], neutral: &[Vec3]) -> Vec<Vec3> {
         let n = neutral.len();
         let mut delta = vec![Vec3::ZERO; n];
         let moved: Vec<u32> = (0..d.len() as u32)
@@ -463,8 +466,8 @@ impl Locality {
         if moved.is_empty() {
             return delta;
         }
-        let faces = rig.control_faces;
-        let position = |i: u32| rig.control[i as usize] + d[i as usize];
+        let faces = &self.control_faces;
+        let position = |i: u32| self.control[i as usize] + d[i as usize];
         // Nodes whose normal changes: the corners of every triangle with a moved corner
         // (and their weld partners, which share the sum).
         let mut touched = vec![false; d.len()];
@@ -524,8 +527,8 @@ impl Locality {
                 let pos = corners.map(|c| Vec3A::from(position(c)));
                 let nrm = corners.map(|c| Vec3A::from(normal(c)));
                 for &q in self.riders.of(t as usize) {
-                    let w = rig.attachment.weights[q as usize];
-                    let dist = rig.attachment.distance[q as usize];
+                    let w = self.weights[q as usize];
+                    let dist = self.distance[q as usize];
                     let p = pos[0] * w[0] + pos[1] * w[1] + pos[2] * w[2];
                     let nn = nrm[0] * w[0] + nrm[1] * w[1] + nrm[2] * w[2];
                     delta[q as usize] = Vec3::from(p + nn * dist) - neutral[q as usize];
@@ -536,10 +539,174 @@ impl Locality {
     }
 }
 
+/// What the morph targets of one skin share, prepared once (the neutral skin and its
+/// normals, the skin's topology, which skin rides on which control triangle) and
+/// owned, so that targets can be made one at a time, on any thread, as their control
+/// displacements become known. [`morph_targets`] makes many at once.
+pub struct Morpher {
+    smoothing: Smoothing,
+    up: Vec3,
+    skin_faces: Vec<[u32; 3]>,
+    neutral: Vec<Vec3>,
+    neutral_normals: Vec<Vec3>,
+    topo: Topology,
+    local: Locality,
+    apart: Shared,
+    in_contact: Shared,
+}
+
+impl Morpher {
+    /// Prepares the targets of `rig`'s skin, smoothed by `smoothing`.
+    ///
+    /// # Errors
+    /// [`RigError`] when the attachment does not fit the control mesh, the skin's
+    /// triangles or welds name nodes that do not exist, or the smoothing strength is
+    /// outside (0, 1].
+    pub fn new(rig: &MorphRig<'_>, smoothing: Smoothing) -> Result<Self, RigError> {
+        let n = rig.attachment.triangle.len();
+        facesdk_mesh::check_triangles(rig.skin_faces, n)?;
+        for welds in [rig.normal_welds, rig.smooth_welds, rig.contacts] {
+            if let Some((pair, &index)) = welds
+                .iter()
+                .enumerate()
+                .find_map(|(k, w)| w.iter().find(|&&i| i as usize >= n).map(|i| (k, i)))
+            {
+                return Err(RigError::WeldOutOfRange {
+                    pair,
+                    index,
+                    node_count: n,
+                });
+            }
+        }
+        if !(smoothing.strength > 0.0 && smoothing.strength <= 1.0) && smoothing.iterations > 0 {
+            return Err(RigError::BadSmoothing {
+                strength: smoothing.strength,
+            });
+        }
+        let mut neutral = vec![Vec3::ZERO; n];
+        deform_into(
+            &rig.attachment,
+            rig.control,
+            rig.control_faces,
+            None,
+            &mut neutral,
+        )?;
+        let neutral_normals =
+            facesdk_mesh::vertex_normals(&neutral, rig.skin_faces, rig.normal_welds);
+        Ok(Self {
+            smoothing,
+            up: rig.up,
+            skin_faces: rig.skin_faces.to_vec(),
+            // One topology for both jobs: smoothing uses the neighbours only, which the
+            // welds do not change; the normals use the weld partners too.
+            topo: Topology::new(n, rig.skin_faces, rig.normal_welds),
+            local: Locality::new(rig)?,
+            apart: Shared::new(n, rig.smooth_welds, &[]),
+            in_contact: Shared::new(n, rig.smooth_welds, rig.contacts),
+            neutral,
+            neutral_normals,
+        })
+    }
+
+    /// Skin nodes.
+    #[must_use]
+    pub fn skin_nodes(&self) -> usize {
+        self.neutral.len()
+    }
+
+    /// Control nodes.
+    #[must_use]
+    pub fn control_nodes(&self) -> usize {
+        self.local.control.len()
+    }
+
+    /// Whether `displacement` (one per control node) and `skip` (one per skin node,
+    /// or none) can make a target.
+    ///
+    /// # Errors
+    /// [`RigError`] when either has the wrong length or a displacement is not finite.
+    pub fn check(&self, displacement: &[Vec3], skip: &[bool]) -> Result<(), RigError> {
+        if displacement.len() != self.control_nodes() {
+            return Err(RigError::LengthMismatch {
+                what: "displacement",
+                expected: self.control_nodes(),
+                actual: displacement.len(),
+            });
+        }
+        if let Some(node) = displacement.iter().position(|v| !v.is_finite()) {
+            return Err(RigError::NonFiniteVertex { vertex: node });
+        }
+        if !skip.is_empty() && skip.len() != self.skin_nodes() {
+            return Err(RigError::LengthMismatch {
+                what: "skip",
+                expected: self.skin_nodes(),
+                actual: skip.len(),
+            });
+        }
+        Ok(())
+    }
+
+    /// The morph target of the control displacement `displacement`: the skin deformed
+    /// by the moved control mesh (§2.4) minus the neutral skin, smoothed (see
+    /// [`Smoothing`]) leaving out the skin flagged in `skip` (see [`morph_targets`]),
+    /// keeping the lips in contact when `contact`, and the change of its vertex
+    /// normals.
+    ///
+    /// # Errors
+    /// As [`Morpher::check`].
+    pub fn target(
+        &self,
+        displacement: &[Vec3],
+        skip: &[bool],
+        contact: bool,
+    ) -> Result<MorphTarget, RigError> {
+        self.check(displacement, skip)?;
+        let mut delta = self.local.delta(displacement, &self.neutral);
+        let still = |delta: &mut [Vec3]| {
+            for v in delta.iter_mut() {
+                if v.length_squared() < STILL * STILL {
+                    *v = Vec3::ZERO;
+                }
+            }
+        };
+        still(&mut delta);
+        if self.smoothing.iterations > 0 {
+            smooth(
+                &mut delta,
+                &self.topo,
+                if contact {
+                    &self.in_contact
+                } else {
+                    &self.apart
+                },
+                skip,
+                self.up,
+                self.smoothing,
+            );
+            still(&mut delta);
+        }
+        let posed: Vec<Vec3> = self
+            .neutral
+            .iter()
+            .zip(&delta)
+            .map(|(a, b)| *a + *b)
+            .collect();
+        let normals = normal_deltas(
+            &posed,
+            &delta,
+            &self.skin_faces,
+            &self.topo,
+            &self.neutral_normals,
+        );
+        Ok(MorphTarget {
+            positions: delta,
+            normals,
+        })
+    }
+}
+
 /// The morph target of every control displacement in `displacements` (one entry per
-/// control node each), computed in parallel: the skin deformed by the moved control
-/// mesh (§2.4) minus the neutral skin, smoothed (see [`Smoothing`]), and the change of
-/// its vertex normals.
+/// control node each), computed in parallel by a [`Morpher`].
 ///
 /// `skips`, one per target or none, flags the skin vertices that target's smoothing
 /// leaves out, as neither smoothed nor a neighbour: skin that moves by an exact,
@@ -559,7 +726,6 @@ pub fn morph_targets(
     contact: &[bool],
     smoothing: Smoothing,
 ) -> Result<Vec<MorphTarget>, RigError> {
-    let n = rig.attachment.triangle.len();
     if !contact.is_empty() && contact.len() != displacements.len() {
         return Err(RigError::LengthMismatch {
             what: "contact",
@@ -567,7 +733,6 @@ pub fn morph_targets(
             actual: contact.len(),
         });
     }
-    facesdk_mesh::check_triangles(rig.skin_faces, n)?;
     if !skips.is_empty() && skips.len() != displacements.len() {
         return Err(RigError::LengthMismatch {
             what: "skips",
@@ -575,6 +740,7 @@ pub fn morph_targets(
             actual: skips.len(),
         });
     }
+    let n = rig.attachment.triangle.len();
     if let Some(bad) = skips.iter().find(|s| s.len() != n) {
         return Err(RigError::LengthMismatch {
             what: "skip",
@@ -582,85 +748,19 @@ pub fn morph_targets(
             actual: bad.len(),
         });
     }
-    for welds in [rig.normal_welds, rig.smooth_welds, rig.contacts] {
-        if let Some((pair, &index)) = welds
-            .iter()
-            .enumerate()
-            .find_map(|(k, w)| w.iter().find(|&&i| i as usize >= n).map(|i| (k, i)))
-        {
-            return Err(RigError::WeldOutOfRange {
-                pair,
-                index,
-                node_count: n,
-            });
-        }
+    let morpher = Morpher::new(rig, smoothing)?;
+    for (k, d) in displacements.iter().enumerate() {
+        morpher.check(d, skips.get(k).copied().unwrap_or(&[]))?;
     }
-    if !(smoothing.strength > 0.0 && smoothing.strength <= 1.0) && smoothing.iterations > 0 {
-        return Err(RigError::BadSmoothing {
-            strength: smoothing.strength,
-        });
-    }
-    for d in displacements {
-        if d.len() != rig.control.len() {
-            return Err(RigError::LengthMismatch {
-                what: "displacement",
-                expected: rig.control.len(),
-                actual: d.len(),
-            });
-        }
-        if let Some(node) = d.iter().position(|v| !v.is_finite()) {
-            return Err(RigError::NonFiniteVertex { vertex: node });
-        }
-    }
-    let mut neutral = vec![Vec3::ZERO; n];
-    deform_into(
-        &rig.attachment,
-        rig.control,
-        rig.control_faces,
-        None,
-        &mut neutral,
-    )?;
-    let neutral_normals = facesdk_mesh::vertex_normals(&neutral, rig.skin_faces, rig.normal_welds);
-    // One topology for both jobs: smoothing uses the neighbours only, which the welds
-    // do not change; the normals use the weld partners too.
-    let topo = Topology::new(n, rig.skin_faces, rig.normal_welds);
-    let local = Locality::new(rig)?;
-    let apart = Shared::new(n, rig.smooth_welds, &[]);
-    let in_contact = Shared::new(n, rig.smooth_welds, rig.contacts);
     displacements
         .par_iter()
         .enumerate()
         .map(|(k, d)| {
-            let mut delta = local.delta(rig, d, &neutral);
-            let still = |delta: &mut [Vec3]| {
-                for v in delta.iter_mut() {
-                    if v.length_squared() < STILL * STILL {
-                        *v = Vec3::ZERO;
-                    }
-                }
-            };
-            still(&mut delta);
-            if smoothing.iterations > 0 {
-                smooth(
-                    &mut delta,
-                    &topo,
-                    if contact.get(k).copied().unwrap_or(false) {
-                        &in_contact
-                    } else {
-                        &apart
-                    },
-                    skips.get(k).copied().unwrap_or(&[]),
-                    rig.up,
-                    smoothing,
-                );
-                still(&mut delta);
-            }
-            let posed: Vec<Vec3> = neutral.iter().zip(&delta).map(|(a, b)| *a + *b).collect();
-            let normals = normal_deltas(&posed, &delta, rig.skin_faces, &topo, &neutral_normals);
-            Ok(MorphTarget {
-                positions: delta,
-                normals,
-            })
+            morpher.target(
+                d,
+                skips.get(k).copied().unwrap_or(&[]),
+                contact.get(k).copied().unwrap_or(false),
+            )
         })
         .collect()
 }
@@ -1065,7 +1165,7 @@ mod tests {
         let neutral = deform(&att.view(), &control, &cf, Some(1)).unwrap();
         let moved: Vec<Vec3> = control.iter().zip(&d).map(|(c, e)| *c + *e).collect();
         let full = deform(&att.view(), &moved, &cf, Some(1)).unwrap();
-        let local = Locality::new(&rig).unwrap().delta(&rig, &d, &neutral);
+        let local = Locality::new(&rig).unwrap().delta(&d, &neutral);
         let mut touched = 0;
         for ((l, f), n) in local.iter().zip(&full).zip(&neutral) {
             assert!((*l - (*f - *n)).length() < 1e-7, "{l} vs {}", *f - *n);
@@ -1074,7 +1174,7 @@ mod tests {
         assert!(touched > 0 && touched < skin.len(), "{touched}");
         let none = Locality::new(&rig)
             .unwrap()
-            .delta(&rig, &[Vec3::ZERO; 49], &neutral);
+            .delta(&[Vec3::ZERO; 49], &neutral);
         assert!(none.iter().all(|v| *v == Vec3::ZERO));
     }
 

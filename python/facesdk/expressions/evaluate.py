@@ -4,9 +4,10 @@ Each basis shape is a sum of movers (:mod:`.library`) evaluated at the model's c
 nodes in the face's frame (:mod:`.fields`); the eyes turn about their centres and the
 mouth parts (lower teeth, cavity, tongue) take the movers that name them. The skin
 follows the moved control mesh through its attachment in the native rig
-(``facesdk-rig``'s ``morph_targets``: §2.4's ``Q' = P' + n' d`` for every target at
-once, in parallel), which also recomputes its normals. A recipe is the weighted sum of
-its shapes' control displacements, deformed as one.
+(``facesdk-rig``'s ``Morpher`` through ``_core.MorphBuilder``: §2.4's ``Q' = P' + n' d``,
+each shape's target made on the native threads while the next shape is evaluated here),
+which also recomputes its normals. A recipe is the weighted sum of its shapes' targets,
+as a viewer blending them shows it.
 """
 
 from __future__ import annotations
@@ -571,14 +572,23 @@ def morph_set(
     # sum of its shapes' targets, as a viewer blending them would show it.
     basis = list(dict.fromkeys(s for w in recipes.values() for s, x in w.items() if x))
     ctx = _Context(model, lib)
-    shapes = [ctx.shape(lib.shapes[name]) for name in basis]
-    control = (
-        np.stack([c for c, _ in shapes], dtype=np.float32)
-        if shapes
-        else np.zeros((0, *ctx.control.shape), np.float32)
-    )
     att = model.attachment
     normal_welds, smooth_welds = _skin_welds(model)
+    builder = _core.MorphBuilder(
+        att.triangle.view(np.uint32),
+        att.weights,
+        att.distance,
+        require(ctx.control, np.float32),
+        att.control_faces,
+        att.control_welds,
+        require(model.geometry.faces, np.uint32),
+        normal_welds,
+        smooth_welds,
+        iterations=int(smoothing[0]),
+        strength=float(smoothing[1]),
+        contacts=_lip_pairs(model),
+        up=[float(x) for x in ctx.frame.axes[1]],
+    )
     # Smoothing leaves out the skin hidden behind the eyeballs, which joins the lids,
     # and, in the shapes that turn a lid, the skin the lid carries: its turn over the
     # eyeball is smooth already, and its margin must meet the other lid's.
@@ -590,11 +600,23 @@ def morph_set(
         rho = np.linalg.norm(skin - centre, axis=1)
         hidden |= rho < radius
         near_eye[side] = rho < radius + (LID_FULL_MM + LID_FADE_MM) * ctx.frame.unit
-    skips = np.tile(hidden, (len(basis), 1))
-    for t, name in enumerate(basis):
-        for m in lib.shapes[name].movers:
+    # Each shape's skin target starts on the native threads as soon as its control
+    # displacement is known, while the next shape is evaluated here.
+    shapes = []
+    for name in basis:
+        shape = lib.shapes[name]
+        c, moves = ctx.shape(shape)
+        skip = hidden.copy()
+        for m in shape.movers:
             if isinstance(m, Lid):
-                skips[t] |= near_eye[m.eye]
+                skip |= near_eye[m.eye]
+        builder.add(require(c, np.float32), skip, shape.contact)
+        shapes.append((c, moves))
+    control = (
+        np.stack([c for c, _ in shapes], dtype=np.float32)
+        if shapes
+        else np.zeros((0, *ctx.control.shape), np.float32)
+    )
     # Each target as weights of the basis rows (a shape is its own row): the native
     # rig sums the skin's, here the control nodes' and the parts'.
     rows = [[(basis.index(k), x) for k, x in recipes[name].items() if x] for name in wanted]
@@ -603,30 +625,6 @@ def morph_set(
         for k, x in terms:
             mix[t, k] += np.float32(x)
     n_skin = len(skin)
-    if basis:
-        out = _core.morph_targets(
-            att.triangle.view(np.uint32),
-            att.weights,
-            att.distance,
-            require(ctx.control, np.float32),
-            att.control_faces,
-            att.control_welds,
-            require(model.geometry.faces, np.uint32),
-            normal_welds,
-            smooth_welds,
-            skips,
-            control,
-            iterations=int(smoothing[0]),
-            strength=float(smoothing[1]),
-            mix=mix,
-            contacts=_lip_pairs(model),
-            up=[float(x) for x in ctx.frame.axes[1]],
-            contact=[lib.shapes[name].contact for name in basis],
-        )
-        skin_pos, skin_nrm = out.positions, out.normals
-    else:
-        skin_pos = np.zeros((len(wanted), n_skin, 3), np.float32)
-        skin_nrm = np.zeros_like(skin_pos)
     parts_basis: dict[str, tuple[F32, F32]] = {}
     for name, mesh in {**model.eyes, **model.mouth}.items():
         rest = np.asarray(mesh.vertices, np.float64)
@@ -645,6 +643,12 @@ def morph_set(
             nrm[t] = np.where(small[:, None], 0.0, dn)
         parts_basis[name] = (pos, nrm)
 
+    if basis:
+        out = builder.finish(mix)
+        skin_pos, skin_nrm = out.positions, out.normals
+    else:
+        skin_pos = np.zeros((len(wanted), n_skin, 3), np.float32)
+        skin_nrm = np.zeros_like(skin_pos)
     # The control nodes' and every part's recipes mixed natively (a BLAS product
     # would leave its threads spinning beside the native rig's).
     mixed = iter(
