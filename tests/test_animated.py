@@ -752,7 +752,7 @@ def test_the_recomputed_attachment_falls_back_no_more_than_the_built(
     model: FaceModel, loaded: FaceModel
 ) -> None:
     """On the quantized skin, lip nodes at the mouth's cut lie a grid step beyond the
-    edge of their side's triangles: they attach there exactly (within 1 % of the
+    edge of their side's triangles: they attach there exactly (within 3 % of the
     weights) rather than fall back (39 did, where the built model had 20)."""
     a, b = model.attachment, loaded.attachment
     print(f"fallbacks: built {a.fallback_count}, loaded {b.fallback_count}")

@@ -796,49 +796,24 @@ def test_mirrored_pairs_mirror_on_the_control_mesh_and_the_parts(
     ms = morphs_of(model)
     a = 1000.0 * ms.control[ms.index(left)].astype(np.float64)
     b = 1000.0 * ms.control[ms.index(right)].astype(np.float64)
-    # Measured at most 0.13 mm (jawOpen: 44 mm at the chin), from the landmarks' own
-    # asymmetry of 0.03 mm.
-    assert np.linalg.norm(b - a[mirror.control] @ _FLIP_X, axis=1).max() < 0.25
+    # Measured: 1e-6 mm (float32 rounding; jawOpen moves the chin 44 mm).
+    assert np.linalg.norm(b - a[mirror.control] @ _FLIP_X, axis=1).max() < 1e-3
     for name, (other, mine, theirs) in mirror.parts.items():
         pa = 1000.0 * ms.parts[other][0][ms.index(left)].astype(np.float64)
         pb = 1000.0 * ms.parts[name][0][ms.index(right)].astype(np.float64)
-        assert np.linalg.norm(pb[mine] - pa[theirs] @ _FLIP_X, axis=1).max() < 0.25, name
+        assert np.linalg.norm(pb[mine] - pa[theirs] @ _FLIP_X, axis=1).max() < 1e-3, name
 
 
-#: Measured on the generic head (RMS error over the moving skin / RMS motion, and the
-#: worst vertex). The skin's triangulation is mirror-symmetric, so its smoothing
-#: (facesdk-rig's ``Smoothing``, 20 passes of neighbour averaging) spreads each motion
-#: alike on the two sides, and the other shapes mirror to 0.1-1.8 %; the control mesh's
-#: triangles are not mirror twins (with ``smoothing=(0, 0.5)``, mouthSmile, mouthFrown,
-#: browDown, jawOpen and cheekPuff differ by 2-5 %), which leaves these over the bound:
-#: one whose motion is small, and the jaw's two at a few vertices inside the mouth's
-#: corners.
-SKIN_MIRROR_MEASURED = {
-    "mouthPressLeft": "2.8 %, 0.02 mm",
-    "jawOpen": "0.2 %, 0.35 mm",
-    "mouthClose": "0.3 %, 0.33 mm",
-}
-
-
-def _skin_mirror_case(left: str, right: str) -> Any:
-    measured = SKIN_MIRROR_MEASURED.get(left)
-    if measured is None:
-        return pytest.param(left, right)
-    reason = (
-        f"{left}/{right} on the symmetric generic head: the skin's motions differ by "
-        f"{measured} (RMS error / RMS motion, worst vertex), > 2 %; the control mesh's "
-        "triangulation is not mirror-symmetric"
-    )
-    return pytest.param(left, right, marks=pytest.mark.xfail(strict=True, reason=reason))
-
-
-@pytest.mark.parametrize(("left", "right"), [_skin_mirror_case(a, b) for a, b in MIRROR_CASES])
+@pytest.mark.parametrize(("left", "right"), MIRROR_CASES)
 def test_mirrored_pairs_mirror_on_the_skin(
     models: Models, mirror: Mirror, left: str, right: str
 ) -> None:
-    """On the symmetric head, the right shape's skin motion is the left one's mirrored:
-    to 2 % RMS over the moving skin (what the definitions' own asymmetry allows, about
-    0.3 %, with room), and 0.3 mm at every vertex."""
+    """On the symmetric head, the right shape's skin motion is the left one's mirrored,
+    to 0.1 % RMS over the moving skin and 5 µm at every vertex: the skin's grid and
+    the control mesh's triangles are mirror twins (a control mesh whose strips turn
+    every diagonal the same way left mouthPress 2.8 % apart, the jaw's shapes 0.35 mm
+    at the mouth's corners), so the attachment, the deformation and the smoothing treat
+    the two sides alike."""
     model = models("generic")
     # The generic head's own axes are its face frame.
     a = 1000.0 * skin_delta(model, {left: 1.0})[mirror.skin] @ _FLIP_X
@@ -849,8 +824,8 @@ def test_mirrored_pairs_mirror_on_the_skin(
         return
     err = np.linalg.norm(b - a, axis=1)
     rel = math.sqrt(np.mean(err[moving] ** 2) / np.mean(np.sum(b[moving] ** 2, axis=1)))
-    # Measured on the eye shapes: 0.1-0.5 %, at most 0.24 mm.
-    assert rel < 0.02 and err.max() < 0.3, (rel, err.max())
+    # Measured: at most 0.0002 % (mouthPress), 0.01 µm (float32 rounding).
+    assert rel < 1e-3 and err.max() < 5e-3, (rel, err.max())
 
 
 # --------------------------------------------------------------------------- folds and lips
@@ -871,11 +846,11 @@ FLIPS_MEASURED = {
     "eyeWideRight": "88-174 deg, 0-3 triangles at the corners",
     "cheekSquintLeft": "40-162 deg, 0-1 triangle in the lids",
     "cheekSquintRight": "40-91 deg, 0-1 triangle in the lids",
-    "jawLeft": "88-101 deg, 0-1 triangle of the upper lip inside the mouth corner",
+    "jawLeft": "90-102 deg, 1 triangle of the upper lip inside the mouth corner",
     "jawRight": "90-102 deg, 1 triangle of the upper lip inside the mouth corner",
     # Under the chin, at the midline: the skin there bunches up as the jaw turns.
     "jawOpen": "98-176 deg, 2-15 triangles under the chin at the midline",
-    "mouthClose": "posed with jawOpen: 90-161 deg, 0-9 triangles under the chin",
+    "mouthClose": "posed with jawOpen: 89-160 deg, 0-9 triangles under the chin",
     "joy": "50-161 deg, 0-9 triangles at the eyes' corners (its eye and cheek squints)",
     "sadness": "78-141 deg, 0-8 triangles at the eyes' corners",
     "anger": "55-126 deg, 0-1 triangle at the eyes' corners",
@@ -1075,7 +1050,7 @@ def creased(straddling: float, interior: float) -> bool:
 
 CREASES_MEASURED = {
     "jawOpen": (
-        "p99 66.5 deg across control edges vs 11.7 deg inside: a crease across the neck "
+        "p99 67.2 deg across control edges vs 14.9 deg inside: a crease across the neck "
         "under the chin, where the jaw's region ends (seen in a render from below), and "
         "the folds inside the mouth corners"
     ),
@@ -1096,8 +1071,8 @@ def _crease_case(name: str) -> Any:
 @pytest.mark.parametrize("name", [_crease_case(n) for n in CREASE_TARGETS])
 def test_no_crease_along_control_edges(crease: CreaseRig, name: str) -> None:
     straddling, interior = crease_p99(crease, crease.smooth, name)
-    # Measured: mouthSmileLeft 16.6 / 17.2, joy 18.7 / 9.5, browInnerUp 6.8 / 4.6,
-    # cheekPuff 5.4 / 4.5.
+    # Measured: mouthSmileLeft 16.7 / 14.6, joy 18.6 / 9.4, browInnerUp 7.2 / 5.7,
+    # cheekPuff 5.4 / 4.6.
     assert not creased(straddling, interior), (straddling, interior)
 
 
@@ -1105,8 +1080,8 @@ def test_no_crease_along_control_edges(crease: CreaseRig, name: str) -> None:
 def test_the_crease_check_catches_unsmoothed_targets(crease: CreaseRig, name: str) -> None:
     """The check above fails on the paper's piecewise linear deformation alone
     (smoothing off): measured (straddling / interior p99, degrees) mouthSmileLeft
-    58.8 / 2.6, browInnerUp 42.9 / 1.3, cheekPuff 16.5 / 0.7, jawOpen 144.6 / 10.5, joy
-    36.0 / 2.1."""
+    59.0 / 2.5, browInnerUp 32.6 / 1.4, cheekPuff 16.0 / 0.6, jawOpen 145.1 / 11.7, joy
+    35.7 / 1.8."""
     straddling, interior = crease_p99(crease, crease.unsmoothed, name)
     assert creased(straddling, interior), (straddling, interior)
     smooth, _ = crease_p99(crease, crease.smooth, name)

@@ -155,6 +155,35 @@ def test_control_mesh_carries_every_node(head: facesdk.head.GenericHead) -> None
     assert np.abs(back - head.geometry.vertices).max() < 1e-5
 
 
+def test_the_control_mesh_is_its_own_mirror_image(head: facesdk.head.GenericHead) -> None:
+    """Every control node has a twin mirrored across the midline, and every control
+    triangle's mirror image is a control triangle, turning the other way round (so a
+    left shape deforms the skin exactly as its right twin mirrored)."""
+    v = np.asarray(head.control_vertices, np.float64)
+    f = np.asarray(head.control_faces, np.int64)
+    lower = np.zeros(len(v), np.int64)  # the mouth cut's copies: their own side
+    lower[np.asarray(head.control_cut, np.int64)[:, 1]] = 1
+    key = {
+        (*np.round(p * 1e6).astype(np.int64).tolist(), s): k
+        for k, (p, s) in enumerate(zip(v, lower, strict=True))
+    }
+    twin = np.array(
+        [
+            key[(*np.round(p * [-1e6, 1e6, 1e6]).astype(np.int64).tolist(), s)]
+            for p, s in zip(v, lower, strict=True)
+        ]
+    )
+    assert (twin != np.arange(len(v))).sum() > 0.9 * len(v)
+
+    def canonical(t: list[int]) -> tuple[int, ...]:
+        k = t.index(min(t))
+        return tuple(t[k:] + t[:k])
+
+    mine = {canonical(t) for t in f.tolist()}
+    mirrored = {canonical(t[::-1]) for t in twin[f].tolist()}
+    assert mirrored == mine
+
+
 def test_generated_deterministic_and_cached(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:

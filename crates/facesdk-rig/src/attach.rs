@@ -75,10 +75,11 @@ const FAR_FACTOR: f64 = 4.0;
 const WEIGHT_SLACK: f64 = 1e-6;
 
 /// A node that no triangle holds within [`WEIGHT_SLACK`] but one does within this much
-/// (a node a grid step beyond the edge of its side's triangles, at the mouth's cut, once
-/// its position is quantized) attaches there exactly, its weights as solved (down to
-/// −`NEAR_SLACK`), rather than falling back.
-const NEAR_SLACK: f64 = 1e-2;
+/// (a node at the mouth's cut just beyond the edge of its side's triangles, up to 0.8 %
+/// of their weights in a built model and a grid step more once its position is
+/// quantized: 1.5 % at the 1.8 mm control spacing there) attaches there exactly, its
+/// weights as solved (down to −`NEAR_SLACK`), rather than falling back.
+const NEAR_SLACK: f64 = 3e-2;
 
 /// One attachment candidate.
 #[derive(Debug, Clone, Copy, Default)]
@@ -309,7 +310,7 @@ fn morton_order(points: &[Vec3]) -> Vec<u32> {
 /// far are skipped, since no triangle there can hold a smaller one (|Q − P| ≤ |d|
 /// because |n_P| ≤ 1), so attaching costs about L·log K.
 ///
-/// A node that no triangle holds but one holds within 1 % of its weights (see
+/// A node that no triangle holds but one holds within 3 % of its weights (see
 /// `NEAR_SLACK`) attaches to that one exactly. A node that no triangle's normal field
 /// reaches gets the closest point of the closest triangle and the projection on that
 /// point's normal (see `fallback`).
@@ -590,18 +591,26 @@ mod tests {
         ];
         let faces = [[0, 1, 2], [1, 0, 3]];
         let sides = Sides {
-            nodes: &[1, 1],
+            nodes: &[1, 1, 1],
             triangles: &[1, 2],
         };
-        // Side 1's nodes: 0.4 % of its triangle's width beyond the edge, and 5 %.
-        let nodes = [Vec3::new(0.004, 0.5, 0.2), Vec3::new(0.05, 0.5, 0.2)];
+        // Side 1's nodes: 0.4 % and 2.5 % of its triangle's width beyond the edge, and 5 %.
+        let nodes = [
+            Vec3::new(0.004, 0.5, 0.2),
+            Vec3::new(0.025, 0.5, 0.2),
+            Vec3::new(0.05, 0.5, 0.2),
+        ];
         let att = attach_sided(&nodes, &control, &faces, Some(sides), &[]).unwrap();
-        assert_eq!(att.triangle, vec![0, 0]);
-        assert_eq!(att.fallback, vec![false, true]);
-        let w = att.weights[0];
-        assert!(w[2] < 0.0 && w[2] > -0.01, "{w:?}");
+        assert_eq!(att.triangle, vec![0, 0, 0]);
+        assert_eq!(att.fallback, vec![false, false, true]);
+        for (k, low) in [(0, -0.01), (1, -0.03)] {
+            let w = att.weights[k];
+            assert!(w[2] < 0.0 && w[2] > low, "{w:?}");
+        }
         let back = crate::deform(&att.view(), &control, &faces, None).unwrap();
-        assert!((back[0] - nodes[0]).length() < 1e-6, "{:?}", back[0]);
+        for k in 0..2 {
+            assert!((back[k] - nodes[k]).length() < 1e-6, "{:?}", back[k]);
+        }
     }
 
     #[test]

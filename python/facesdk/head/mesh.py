@@ -415,24 +415,33 @@ def _strip(
     n_cols: int,
 ) -> list[list[int]]:
     """Triangles (counter-clockwise from outside) between two closed rows of nodes whose
-    grid columns differ: walk both by column and close each step with the nearer
-    next node."""
+    grid columns differ and mirror each other (column c and ``n_cols − 1 − c``, which
+    is column 0 at the back). On the right half, from the back (column 0) to the
+    front (``n_cols // 2``), both rows are walked by column, each step closed with the
+    nearer next node; the left half is its mirror image, so that a symmetric face's
+    control mesh is too (a strip walked all the way round turns every diagonal the
+    same way, and mirrored shapes would deform differently)."""
+    mid = n_cols // 2
+    up = [(int(n), c) for n, c in zip(upper, up_cols, strict=True) if c <= mid]
+    low = [(int(n), c) for n, c in zip(lower, low_cols, strict=True) if c <= mid]
     tris = []
     i = j = 0
-    nu, nl = len(up_cols), len(low_cols)
-    while i < nu or j < nl:
-        next_up = up_cols[i + 1] if i + 1 < nu else n_cols
-        next_low = low_cols[j + 1] if j + 1 < nl else n_cols
-        a, c = int(upper[i % nu]), int(lower[j % nl])
-        if (next_up <= next_low and i < nu) or j >= nl:
-            b = int(upper[(i + 1) % nu])
-            tris.append([a, c, b])
+    while i < len(up) - 1 or j < len(low) - 1:
+        next_up = up[i + 1][1] if i + 1 < len(up) else n_cols
+        next_low = low[j + 1][1] if j + 1 < len(low) else n_cols
+        if next_up <= next_low:
+            tris.append([up[i][0], low[j][0], up[i + 1][0]])
             i += 1
         else:
-            e = int(lower[(j + 1) % nl])
-            tris.append([a, c, e])
+            tris.append([up[i][0], low[j][0], low[j + 1][0]])
             j += 1
-    return tris
+    mirror: dict[int, int] = {}
+    for nodes, cols in ((upper, up_cols), (lower, low_cols)):
+        at = {c: int(n) for n, c in zip(nodes, cols, strict=True)}
+        for n, c in zip(nodes, cols, strict=True):
+            mirror[int(n)] = at[(n_cols - 1 - c) % (n_cols - 1)]
+    # A mirrored triangle turns the other way round: two corners swap.
+    return tris + [[mirror[a], mirror[c], mirror[b]] for a, b, c in tris]
 
 
 @dataclass(frozen=True)
