@@ -164,6 +164,20 @@ def test_the_morph_builder_makes_each_target_as_the_deformation_does() -> None:
         mixed.positions[1], 0.5 * out.positions[0] + 2.0 * out.positions[1], atol=1e-7
     )
     assert builder.finish().positions.shape == (0, len(skin), 3)
+    # Sealed: the sums are made as soon as the last target is; no more targets.
+    builder.add(moves[0])
+    builder.add(moves[1])
+    builder.seal(np.array([[0.0, 1.0]], np.float32))
+    with pytest.raises(AdaptationError, match="sealed"):
+        builder.add(moves[0])
+    with pytest.raises(AdaptationError, match="sealed already"):
+        builder.seal(np.ones((1, 2), np.float32))
+    sealed = builder.finish()
+    assert sealed.positions.shape == (1, len(skin), 3) and sealed.positions.flags.c_contiguous
+    np.testing.assert_array_equal(sealed.positions[0], out.positions[1])
+    np.testing.assert_array_equal(sealed.normals[0], out.normals[1])
+    builder.add(moves[3])  # finished: a new batch
+    np.testing.assert_array_equal(builder.finish().positions[0], out.positions[3])
     with pytest.raises(AdaptationError, match="displacement"):
         builder.add(np.zeros((5, 3), np.float32))
     bad = moves[0].copy()

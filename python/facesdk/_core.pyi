@@ -351,9 +351,12 @@ class MorphBuilder:
         """Starts the target of a control displacement (K, 3), smoothing leaving out the
         skin flagged in ``skip`` (n,) and keeping the lips in contact (``contacts``
         along ``up``) when ``contact``; its index in this batch."""
+    def seal(self, mix: _F32) -> None:
+        """Seals the batch: its weighted sums by ``mix`` (W, T), made on the native
+        threads as soon as its last target is."""
     def finish(self, mix: _F32 | None = None) -> MorphTargets:
-        """Every target added since the last finish (T, n, 3), or with ``mix`` (W, T)
-        their weighted sums; the builder then starts a new batch."""
+        """The batch's weighted sums (W, n, 3) when sealed (by ``seal`` or here by
+        ``mix``), else its targets (T, n, 3); the builder then starts a new batch."""
 
 def mix_rows(bases: list[_F32], mix: _F32) -> list[_F32]:
     """For each basis (T, n_i, 3), its weighted sums (W, n_i, 3) by ``mix`` (W, T), in

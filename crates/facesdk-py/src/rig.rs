@@ -5,7 +5,7 @@ use std::sync::{Arc, Condvar, Mutex, MutexGuard, PoisonError};
 
 use facesdk_rig::{AttachmentRef, FivePoints, MorphTarget, Morpher, RigError, Smoothing};
 use glam::{DVec3, Vec3};
-use numpy::ndarray::{Array1, Array2};
+use numpy::ndarray::{Array1, Array2, Array3};
 use numpy::{
     IntoPyArray, PyArray1, PyArray2, PyArray3, PyArrayMethods, PyReadonlyArray1, PyReadonlyArray2,
     PyReadonlyArray3, PyUntypedArrayMethods,
@@ -265,18 +265,106 @@ pub(crate) struct MorphTargets {
     normals: Py<PyArray3<f32>>,
 }
 
-/// What happened to each target added to a [`MorphBuilder`] since its last finish.
+/// A target as its job left it.
+type Made = Result<Result<MorphTarget, RigError>, Bug>;
+
+/// Why a batch has no result: a bad input found while making a target, or a bug.
+enum Failed {
+    Rig(RigError),
+    Bug(Bug),
+}
+
+/// A sealed batch whose last target is made: its targets, and the sums wanted (W and
+/// the (W, T) weights).
+type ToMix = (Result<Vec<MorphTarget>, Failed>, usize, Vec<f32>);
+
+/// A batch's weighted sums, (W, n) rows each.
+struct Mixed {
+    outputs: usize,
+    positions: Vec<Vec3>,
+    normals: Vec<Vec3>,
+}
+
+/// What happened to the targets added to a [`MorphBuilder`] since its last finish.
 #[derive(Default)]
 struct Batch {
     /// One per target, in the order added: `None` while it is being made.
-    made: Vec<Option<Result<Result<MorphTarget, RigError>, Bug>>>,
+    made: Vec<Option<Made>>,
     /// Targets still being made.
     pending: usize,
+    /// The weights (W, T) the batch is sealed with: its sums are made as soon as its
+    /// last target is.
+    mix: Option<(usize, Vec<f32>)>,
+    /// The sums of a sealed batch, once made.
+    mixed: Option<Result<Mixed, Failed>>,
+}
+
+impl Batch {
+    /// The targets made, in order, or the first failure.
+    fn take_targets(&mut self) -> Result<Vec<MorphTarget>, Failed> {
+        let mut targets = Vec::with_capacity(self.made.len());
+        for m in std::mem::take(&mut self.made) {
+            match m {
+                Some(Ok(Ok(t))) => targets.push(t),
+                Some(Ok(Err(e))) => return Err(Failed::Rig(e)),
+                Some(Err(bug)) => return Err(Failed::Bug(bug)),
+                None => unreachable!("a finished batch has every target made"),
+            }
+        }
+        Ok(targets)
+    }
+
+    /// When the batch is sealed and its last target made: what its sums need.
+    fn ready_to_mix(&mut self) -> Option<ToMix> {
+        if self.pending > 0 || self.mixed.is_some() {
+            return None;
+        }
+        let (outputs, weights) = self.mix.take()?;
+        Some((self.take_targets(), outputs, weights))
+    }
+}
+
+/// The weighted sums of `targets` (each `n` long) by `weights` (W, T).
+fn mix_batch(
+    targets: Result<Vec<MorphTarget>, Failed>,
+    outputs: usize,
+    weights: &[f32],
+    n: usize,
+) -> Result<Mixed, Failed> {
+    let targets = targets?;
+    let mut positions = vec![Vec3::ZERO; outputs * n];
+    let mut normals = vec![Vec3::ZERO; outputs * n];
+    if !targets.is_empty() && n > 0 {
+        caught("MorphBuilder.seal", || {
+            facesdk_rig::mix_targets(&targets, weights, &mut positions, &mut normals)
+        })
+        .map_err(Failed::Bug)?
+        .map_err(Failed::Rig)?;
+    }
+    Ok(Mixed {
+        outputs,
+        positions,
+        normals,
+    })
+}
+
+/// Mixes a sealed batch whose last target is made (on the calling thread) and wakes
+/// whoever waits for it.
+fn mix_when_ready(batch: &(Mutex<Batch>, Condvar), n: usize) {
+    let (state, done) = batch;
+    let ready = lock(state).ready_to_mix();
+    if let Some((targets, outputs, weights)) = ready {
+        let mixed = mix_batch(targets, outputs, &weights, n);
+        lock(state).mixed = Some(mixed);
+    }
+    done.notify_all();
 }
 
 /// The skin's morph targets (§2.4), each made on the native threads as soon as it is
-/// added, while the caller goes on (with the next target's control displacement);
-/// `finish` waits for them and hands them back, or their weighted sums.
+/// added, while the caller goes on (with the next target's control displacement).
+/// `seal` gives the weights of the sums wanted, made as soon as the last target is,
+/// while the caller goes on again; `finish` waits and hands them back (or, unsealed,
+/// the targets themselves).
 #[pyclass(frozen, module = "facesdk._core")]
 pub(crate) struct MorphBuilder {
     morpher: Arc<Morpher>,
@@ -285,6 +373,28 @@ pub(crate) struct MorphBuilder {
 
 fn lock(batch: &Mutex<Batch>) -> MutexGuard<'_, Batch> {
     batch.lock().unwrap_or_else(PoisonError::into_inner)
+}
+
+fn raise_failed<T>(f: Failed) -> PyResult<T> {
+    match f {
+        Failed::Rig(e) => Err(Failure::from(e).into()),
+        Failed::Bug(bug) => bug.raise(),
+    }
+}
+
+/// `positions` and `normals` (W · n rows each) as (W, n, 3) arrays, without a copy.
+fn morph_arrays(py: Python<'_>, m: Mixed, n: usize) -> PyResult<MorphTargets> {
+    let array = |rows: Vec<Vec3>| -> PyResult<Py<PyArray3<f32>>> {
+        let flat: Vec<f32> = bytemuck::allocation::cast_vec(rows);
+        Ok(Array3::from_shape_vec((m.outputs, n, 3), flat)
+            .map_err(|e| Failure::new(DOMAIN, e))?
+            .into_pyarray(py)
+            .unbind())
+    };
+    Ok(MorphTargets {
+        positions: array(m.positions)?,
+        normals: array(m.normals)?,
+    })
 }
 
 #[pymethods]
@@ -363,6 +473,11 @@ impl MorphBuilder {
             self.morpher.check(&d, &skip).raise()?;
             let index = {
                 let mut b = lock(&self.batch.0);
+                if b.mix.is_some() || b.mixed.is_some() {
+                    return Err(
+                        Failure::new(DOMAIN, "add: the batch is sealed (finish it first)").into(),
+                    );
+                }
                 b.made.push(None);
                 b.pending += 1;
                 b.made.len() - 1
@@ -371,86 +486,92 @@ impl MorphBuilder {
             let batch = Arc::clone(&self.batch);
             rayon::spawn(move || {
                 let made = caught("MorphBuilder.add", || morpher.target(&d, &skip, contact));
-                let (state, done) = &*batch;
-                let mut b = lock(state);
-                b.made[index] = Some(made);
-                b.pending -= 1;
-                done.notify_all();
+                {
+                    let mut b = lock(&batch.0);
+                    b.made[index] = Some(made);
+                    b.pending -= 1;
+                }
+                mix_when_ready(&batch, morpher.skin_nodes());
             });
             Ok(index)
         })
     }
 
-    /// Waits for every target added since the last finish and hands them back (T, n,
-    /// 3), or with `mix` (W, T) their W weighted sums; the builder then starts a new
-    /// batch.
+    /// Seals the batch: its weighted sums by `mix` (W, T), made on the native threads
+    /// as soon as its last target is, for `finish` to hand back.
+    fn seal(&self, mix: PyReadonlyArray2<'_, f32>) -> PyResult<()> {
+        guarded("MorphBuilder.seal", || {
+            let shape = mix.shape();
+            let weights = elements(&mix, "mix", DOMAIN)?.to_vec();
+            let ready = {
+                let mut b = lock(&self.batch.0);
+                if b.mix.is_some() || b.mixed.is_some() {
+                    return Err(Failure::new(DOMAIN, "seal: the batch is sealed already").into());
+                }
+                if shape[1] != b.made.len() {
+                    return Err(Failure::new(
+                        DOMAIN,
+                        format!("mix: expected shape (W, {}), got {shape:?}", b.made.len()),
+                    )
+                    .into());
+                }
+                b.mix = Some((shape[0], weights));
+                b.pending == 0
+            };
+            if ready {
+                let batch = Arc::clone(&self.batch);
+                let n = self.morpher.skin_nodes();
+                rayon::spawn(move || mix_when_ready(&batch, n));
+            }
+            Ok(())
+        })
+    }
+
+    /// Waits for the batch and hands back its weighted sums (W, n, 3) when sealed (by
+    /// `seal`, or here by `mix`), else its targets (T, n, 3); the builder then starts a
+    /// new batch.
     #[pyo3(signature = (mix=None))]
     fn finish(
         &self,
         py: Python<'_>,
         mix: Option<PyReadonlyArray2<'_, f32>>,
     ) -> PyResult<MorphTargets> {
+        if let Some(m) = mix {
+            self.seal(m)?;
+        }
         guarded("MorphBuilder.finish", || {
-            let made = py.detach(|| {
+            let n = self.morpher.skin_nodes();
+            let result = py.detach(|| {
                 let (state, done) = &*self.batch;
                 let mut b = lock(state);
-                while b.pending > 0 {
+                let sealed = b.mix.is_some() || b.mixed.is_some();
+                while b.pending > 0 || (sealed && b.mixed.is_none()) {
                     b = done.wait(b).unwrap_or_else(PoisonError::into_inner);
                 }
-                std::mem::take(&mut b.made)
-            });
-            let mut targets = Vec::with_capacity(made.len());
-            for m in made {
-                match m {
-                    Some(Ok(t)) => targets.push(t.raise()?),
-                    Some(Err(bug)) => return bug.raise(),
-                    None => unreachable!("a finished batch has every target made"),
-                }
-            }
-            let n = self.morpher.skin_nodes();
-            let outputs = match &mix {
-                Some(m) => {
-                    let sh = m.shape();
-                    if sh[1] != targets.len() {
-                        return Err(Failure::new(
-                            DOMAIN,
-                            format!("mix: expected shape (W, {}), got {sh:?}", targets.len()),
-                        )
-                        .into());
-                    }
-                    sh[0]
-                }
-                None => targets.len(),
-            };
-            let positions = PyArray3::<f32>::zeros(py, [outputs, n, 3], false);
-            let normals = PyArray3::<f32>::zeros(py, [outputs, n, 3], false);
-            if outputs > 0 && n > 0 {
-                let mut pw = positions.readwrite();
-                let mut nw = normals.readwrite();
-                let p: &mut [Vec3] = bytemuck::cast_slice_mut(
-                    pw.as_slice_mut().map_err(|e| Failure::new(DOMAIN, e))?,
-                );
-                let nr: &mut [Vec3] = bytemuck::cast_slice_mut(
-                    nw.as_slice_mut().map_err(|e| Failure::new(DOMAIN, e))?,
-                );
-                match &mix {
-                    Some(m) => {
-                        let weights = elements(m, "mix", DOMAIN)?;
-                        py.detach(|| facesdk_rig::mix_targets(&targets, weights, p, nr))
-                            .raise()?;
-                    }
-                    None => {
-                        for (k, t) in targets.iter().enumerate() {
-                            p[k * n..(k + 1) * n].copy_from_slice(&t.positions);
-                            nr[k * n..(k + 1) * n].copy_from_slice(&t.normals);
+                let out = match b.mixed.take() {
+                    Some(mixed) => mixed,
+                    None => b.take_targets().map(|targets| {
+                        let outputs = targets.len();
+                        let mut positions = Vec::with_capacity(outputs * n);
+                        let mut normals = Vec::with_capacity(outputs * n);
+                        for t in targets {
+                            positions.extend_from_slice(&t.positions);
+                            normals.extend_from_slice(&t.normals);
                         }
-                    }
-                }
+                        Mixed {
+                            outputs,
+                            positions,
+                            normals,
+                        }
+                    }),
+                };
+                *b = Batch::default();
+                out
+            });
+            match result {
+                Ok(m) => morph_arrays(py, m, n),
+                Err(f) => raise_failed(f),
             }
-            Ok(MorphTargets {
-                positions: positions.unbind(),
-                normals: normals.unbind(),
-            })
         })
     }
 }

@@ -191,6 +191,15 @@ def _frozen(values: Any) -> Array:
     return out
 
 
+@dataclass(frozen=True)
+class _ContactBand:
+    order: NDArray[np.int64]
+    xs: Array
+    x: Array
+    fade: Array
+    side: Array
+
+
 class _Context:
     """What every expression evaluated on one model shares."""
 
@@ -488,22 +497,34 @@ class _Context:
         gap = (control[welds[:, 0]] - control[welds[:, 1]]) @ up / frame.unit  # mm
         if not (gap < 0).any():
             return control
+        band = self._contact_band
+        overlap = np.maximum(-gap[band.order], 0.0)
+        amount = np.interp(band.x, band.xs, overlap) * band.fade
+        if not amount.any():
+            return control
+        out: Array = control + (0.5 * amount * band.side * frame.unit)[:, None] * up
+        return out
+
+    @cached_property
+    def _contact_band(self) -> _ContactBand:
+        """What :meth:`_in_contact` needs of the neutral face: the cut's welded nodes
+        in order along the mouth, and each control node's place along the mouth line,
+        its fade away from the line and beyond the corners, and its side."""
+        frame = self.frame
+        welds = self.welds
         origin = frame.landmarks[LANDMARK_INDEX["lip_center"]]
         at = frame.local(self.control[welds[:, 0]], origin)
         order = np.argsort(at[:, 0])
-        xs, overlap = at[order, 0], np.maximum(-gap[order], 0.0)
+        xs = at[order, 0]
         local = frame.local(self.control, origin)
         line_y = np.interp(local[:, 0], xs, at[order, 1])
-        # The overlap along the mouth, fading beyond its corners and away from the line.
         beyond = np.maximum(np.maximum(xs[0] - local[:, 0], local[:, 0] - xs[-1]), 0.0)
-        amount = np.interp(local[:, 0], xs, overlap) * smooth_weight(beyond / CONTACT_BAND_MM)
-        amount *= smooth_weight(np.abs(local[:, 1] - line_y) / CONTACT_BAND_MM)
-        if not amount.any():
-            return control
+        fade = smooth_weight(beyond / CONTACT_BAND_MM) * smooth_weight(
+            np.abs(local[:, 1] - line_y) / CONTACT_BAND_MM
+        )
         lower = frame.below_mouth(self.control, self.forced)
         side = 1.0 - 2.0 * lower  # +1 above the line (and the upper cut), -1 below
-        out: Array = control + (0.5 * amount * side * frame.unit)[:, None] * up
-        return out
+        return _ContactBand(order, xs, local[:, 0], fade, side)
 
     def target(self, weights: Mapping[str, float]) -> tuple[Array, dict[str, Array]]:
         """The displacement of a weighted sum of shapes."""
@@ -625,6 +646,10 @@ def morph_set(
         for k, x in terms:
             mix[t, k] += np.float32(x)
     n_skin = len(skin)
+    if basis:
+        # The skin's sums are made natively as soon as the last target is, while the
+        # parts' targets are made here.
+        builder.seal(mix)
     parts_basis: dict[str, tuple[F32, F32]] = {}
     for name, mesh in {**model.eyes, **model.mouth}.items():
         rest = np.asarray(mesh.vertices, np.float64)
@@ -644,7 +669,7 @@ def morph_set(
         parts_basis[name] = (pos, nrm)
 
     if basis:
-        out = builder.finish(mix)
+        out = builder.finish()
         skin_pos, skin_nrm = out.positions, out.normals
     else:
         skin_pos = np.zeros((len(wanted), n_skin, 3), np.float32)
