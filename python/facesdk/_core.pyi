@@ -321,12 +321,13 @@ def deform(
 ) -> _F32:
     """The geometry nodes for moved control nodes (§2.4), into ``out`` when given."""
 
+@final
 class MorphBuilder:
     """The skin's morph targets (§2.4), each made on the native threads as soon as it
     is added, while the caller goes on; ``finish`` waits for them."""
 
-    def __init__(
-        self,
+    def __new__(
+        cls,
         triangle: _U32,
         weights: _F32,
         distance: _F32,
@@ -341,7 +342,7 @@ class MorphBuilder:
         strength: float,
         contacts: _U32 | None = None,
         up: tuple[float, float, float] | list[float] = ...,
-    ) -> None: ...
+    ) -> MorphBuilder: ...
     def add(
         self,
         displacement: _F32,
