@@ -176,6 +176,10 @@ def test_the_morph_builder_makes_each_target_as_the_deformation_does() -> None:
     assert sealed.positions.shape == (1, len(skin), 3) and sealed.positions.flags.c_contiguous
     np.testing.assert_array_equal(sealed.positions[0], out.positions[1])
     np.testing.assert_array_equal(sealed.normals[0], out.normals[1])
+    for _ in range(300):  # finish never takes a batch whose sums are being made
+        builder.add(moves[0])
+        builder.seal(np.ones((2, 1), np.float32))
+        assert builder.finish().positions.shape == (2, len(skin), 3)
     builder.add(moves[3])  # finished: a new batch
     np.testing.assert_array_equal(builder.finish().positions[0], out.positions[3])
     with pytest.raises(AdaptationError, match="displacement"):

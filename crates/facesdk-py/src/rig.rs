@@ -292,8 +292,11 @@ struct Batch {
     made: Vec<Option<Made>>,
     /// Targets still being made.
     pending: usize,
-    /// The weights (W, T) the batch is sealed with: its sums are made as soon as its
-    /// last target is.
+    /// Whether `seal` was called: the batch takes no more targets, and `finish` waits
+    /// for its sums.
+    sealed: bool,
+    /// The weights (W, T) the batch is sealed with, until its sums are being made (as
+    /// soon as its last target is).
     mix: Option<(usize, Vec<f32>)>,
     /// The sums of a sealed batch, once made.
     mixed: Option<Result<Mixed, Failed>>,
@@ -473,7 +476,7 @@ impl MorphBuilder {
             self.morpher.check(&d, &skip).raise()?;
             let index = {
                 let mut b = lock(&self.batch.0);
-                if b.mix.is_some() || b.mixed.is_some() {
+                if b.sealed {
                     return Err(
                         Failure::new(DOMAIN, "add: the batch is sealed (finish it first)").into(),
                     );
@@ -505,7 +508,7 @@ impl MorphBuilder {
             let weights = elements(&mix, "mix", DOMAIN)?.to_vec();
             let ready = {
                 let mut b = lock(&self.batch.0);
-                if b.mix.is_some() || b.mixed.is_some() {
+                if b.sealed {
                     return Err(Failure::new(DOMAIN, "seal: the batch is sealed already").into());
                 }
                 if shape[1] != b.made.len() {
@@ -515,6 +518,7 @@ impl MorphBuilder {
                     )
                     .into());
                 }
+                b.sealed = true;
                 b.mix = Some((shape[0], weights));
                 b.pending == 0
             };
@@ -544,8 +548,8 @@ impl MorphBuilder {
             let result = py.detach(|| {
                 let (state, done) = &*self.batch;
                 let mut b = lock(state);
-                let sealed = b.mix.is_some() || b.mixed.is_some();
-                while b.pending > 0 || (sealed && b.mixed.is_none()) {
+                // A sealed batch's targets are taken by whichever thread makes its sums.
+                while b.pending > 0 || (b.sealed && b.mixed.is_none()) {
                     b = done.wait(b).unwrap_or_else(PoisonError::into_inner);
                 }
                 let out = match b.mixed.take() {
