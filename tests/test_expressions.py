@@ -848,9 +848,6 @@ FLIPS_MEASURED = {
     "cheekSquintRight": "40-91 deg, 0-1 triangle in the lids",
     "jawLeft": "90-102 deg, 1 triangle of the upper lip inside the mouth corner",
     "jawRight": "92-102 deg, 1 triangle of the upper lip inside the mouth corner",
-    # Under the chin, at the midline: the skin there bunches up as the jaw turns.
-    "jawOpen": "78-146 deg, 0-4 triangles under the chin at the midline",
-    "mouthClose": "posed with jawOpen: 78-111 deg, 0-1 triangle under the chin",
     "joy": "50-161 deg, 0-9 triangles at the eyes' corners (its eye and cheek squints)",
     "sadness": "78-141 deg, 0-8 triangles at the eyes' corners",
     "anger": "55-126 deg, 0-1 triangle at the eyes' corners",
@@ -1066,8 +1063,8 @@ def _crease_case(name: str) -> Any:
 @pytest.mark.parametrize("name", [_crease_case(n) for n in CREASE_TARGETS])
 def test_no_crease_along_control_edges(crease: CreaseRig, name: str) -> None:
     straddling, interior = crease_p99(crease, crease.smooth, name)
-    # Measured: mouthSmileLeft 16.7 / 14.6, joy 19.0 / 9.0, jawOpen 33.7 / 14.2 (its
-    # region fades over 45 mm down the neck: over 22 mm, 67.2 / 14.9 creased it under
+    # Measured: mouthSmileLeft 16.7 / 14.6, joy 19.1 / 9.1, jawOpen 36.2 / 13.8 (its
+    # region fades over 55 mm down the neck: over 22 mm, 67.2 / 14.9 creased it under
     # the chin), browInnerUp 7.2 / 5.7, cheekPuff 5.4 / 4.6.
     assert not creased(straddling, interior), (straddling, interior)
 
@@ -1076,8 +1073,8 @@ def test_no_crease_along_control_edges(crease: CreaseRig, name: str) -> None:
 def test_the_crease_check_catches_unsmoothed_targets(crease: CreaseRig, name: str) -> None:
     """The check above fails on the paper's piecewise linear deformation alone
     (smoothing off): measured (straddling / interior p99, degrees) mouthSmileLeft
-    59.0 / 2.5, browInnerUp 32.6 / 1.4, cheekPuff 16.0 / 0.6, jawOpen 92.4 / 11.7, joy
-    36.2 / 1.8."""
+    59.0 / 2.5, browInnerUp 32.6 / 1.4, cheekPuff 16.0 / 0.6, jawOpen 82.3 / 11.7, joy
+    36.5 / 1.8."""
     straddling, interior = crease_p99(crease, crease.unsmoothed, name)
     assert creased(straddling, interior), (straddling, interior)
     smooth, _ = crease_p99(crease, crease.smooth, name)
