@@ -278,11 +278,12 @@ enum Failed {
 /// the (W, T) weights).
 type ToMix = (Result<Vec<MorphTarget>, Failed>, usize, Vec<f32>);
 
-/// A batch's weighted sums, (W, n) rows each.
+/// A batch's weighted sums (or its targets), W · n · 3 values each, as the arrays
+/// handed back hold them.
 struct Mixed {
     outputs: usize,
-    positions: Vec<Vec3>,
-    normals: Vec<Vec3>,
+    positions: Vec<f32>,
+    normals: Vec<f32>,
 }
 
 /// What happened to the targets added to a [`MorphBuilder`] since its last finish.
@@ -335,11 +336,17 @@ fn mix_batch(
     n: usize,
 ) -> Result<Mixed, Failed> {
     let targets = targets?;
-    let mut positions = vec![Vec3::ZERO; outputs * n];
-    let mut normals = vec![Vec3::ZERO; outputs * n];
+    // Zeroed floats come from the allocator already zero (no pass over them first).
+    let mut positions = vec![0.0_f32; outputs * n * 3];
+    let mut normals = vec![0.0_f32; outputs * n * 3];
     if !targets.is_empty() && n > 0 {
         caught("MorphBuilder.seal", || {
-            facesdk_rig::mix_targets(&targets, weights, &mut positions, &mut normals)
+            facesdk_rig::mix_targets(
+                &targets,
+                weights,
+                bytemuck::cast_slice_mut(&mut positions),
+                bytemuck::cast_slice_mut(&mut normals),
+            )
         })
         .map_err(Failed::Bug)?
         .map_err(Failed::Rig)?;
@@ -385,10 +392,9 @@ fn raise_failed<T>(f: Failed) -> PyResult<T> {
     }
 }
 
-/// `positions` and `normals` (W · n rows each) as (W, n, 3) arrays, without a copy.
+/// `positions` and `normals` as (W, n, 3) arrays, without a copy.
 fn morph_arrays(py: Python<'_>, m: Mixed, n: usize) -> PyResult<MorphTargets> {
-    let array = |rows: Vec<Vec3>| -> PyResult<Py<PyArray3<f32>>> {
-        let flat: Vec<f32> = bytemuck::allocation::cast_vec(rows);
+    let array = |flat: Vec<f32>| -> PyResult<Py<PyArray3<f32>>> {
         Ok(Array3::from_shape_vec((m.outputs, n, 3), flat)
             .map_err(|e| Failure::new(DOMAIN, e))?
             .into_pyarray(py)
@@ -556,11 +562,11 @@ impl MorphBuilder {
                     Some(mixed) => mixed,
                     None => b.take_targets().map(|targets| {
                         let outputs = targets.len();
-                        let mut positions = Vec::with_capacity(outputs * n);
-                        let mut normals = Vec::with_capacity(outputs * n);
+                        let mut positions = Vec::with_capacity(outputs * n * 3);
+                        let mut normals = Vec::with_capacity(outputs * n * 3);
                         for t in targets {
-                            positions.extend_from_slice(&t.positions);
-                            normals.extend_from_slice(&t.normals);
+                            positions.extend_from_slice(bytemuck::cast_slice(&t.positions));
+                            normals.extend_from_slice(bytemuck::cast_slice(&t.normals));
                         }
                         Mixed {
                             outputs,

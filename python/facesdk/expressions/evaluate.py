@@ -631,10 +631,11 @@ def morph_set(
         for m in shape.movers:
             if isinstance(m, Lid):
                 skip |= near_eye[m.eye]
-        builder.add(require(c, np.float32), skip, shape.contact)
-        shapes.append((c, moves))
+        c32 = require(c, np.float32)
+        builder.add(c32, skip, shape.contact)
+        shapes.append((c32, moves))
     control = (
-        np.stack([c for c, _ in shapes], dtype=np.float32)
+        np.stack([c for c, _ in shapes])
         if shapes
         else np.zeros((0, *ctx.control.shape), np.float32)
     )
