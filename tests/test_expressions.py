@@ -31,6 +31,8 @@ import facesdk
 from facesdk._colour import srgb8
 from facesdk.errors import ExpressionError
 from facesdk.expressions import MorphSet, default_library, load_library, morph_set
+from facesdk.expressions.evaluate import shuts
+from facesdk.expressions.library import Lid
 from facesdk.head import MOUTH_COLOURS, SKIN, generic_head
 from facesdk.landmarks import LANDMARK_INDEX
 from facesdk.reconstruct import reconstruct
@@ -833,26 +835,15 @@ def test_mirrored_pairs_mirror_on_the_skin(
 #: Targets whose skin folds over at weight 1 on at least one face: (worst turn of a
 #: triangle's normal over the four faces, how many triangles turn > 90 degrees, where).
 FLIPS_MEASURED = {
-    # The lids' folds are at the eyes' corners (the canthi), where the opening the lids
+    # A shut eye's folds are at its corners (the canthi), where the opening the lids
     # close narrows to nothing within a few degrees of azimuth and the skin there
-    # shears; the skin behind the eyeballs, which nothing sees, is not counted.
+    # shears; the skin behind the eyeballs, which nothing sees, is not counted. The
+    # shapes that only narrow or widen an eye (squints, eyeWide, eyeLookDown, the
+    # emotions) fold nothing: see ``shuts`` in facesdk/expressions/evaluate.py.
     "eyeBlinkLeft": "168-178 deg, 29-46 triangles at the eye's corners",
     "eyeBlinkRight": "171-175 deg, 23-40 triangles at the eye's corners",
-    "eyeLookDownLeft": "117-178 deg, 1-4 triangles at the corners",
-    "eyeLookDownRight": "169-177 deg, 1-5 triangles at the corners",
-    "eyeSquintLeft": "82-167 deg, 0-4 triangles at the corners",
-    "eyeSquintRight": "82-174 deg, 0-17 triangles at the corners",
-    "eyeWideLeft": "88-177 deg, 0-5 triangles at the corners",
-    "eyeWideRight": "88-174 deg, 0-3 triangles at the corners",
-    "cheekSquintLeft": "40-162 deg, 0-1 triangle in the lids",
-    "cheekSquintRight": "40-91 deg, 0-1 triangle in the lids",
     "jawLeft": "90-102 deg, 1 triangle of the upper lip inside the mouth corner",
     "jawRight": "92-102 deg, 1 triangle of the upper lip inside the mouth corner",
-    "joy": "50-161 deg, 0-9 triangles at the eyes' corners (its eye and cheek squints)",
-    "sadness": "78-141 deg, 0-8 triangles at the eyes' corners",
-    "anger": "55-126 deg, 0-1 triangle at the eyes' corners",
-    "fear": "78-160 deg, 0-2 triangles at the eyes' corners",
-    "disgust": "55-166 deg, 0-11 triangles at the eyes' corners",
     "blink": "171-178 deg, 53-86 triangles at the eyes' corners",
 }
 #: A triangle folds over when its normal turns past 90 degrees; no shape turns skin that
@@ -912,8 +903,20 @@ def test_a_rising_lower_lid_folds_nothing_on_the_generic_head(models: Models, na
     head (with the rim turning fully near the margin, 14 triangles did)."""
     model = models("generic")
     turn = seen_turns(model, skin_delta(model, {name: 1.0}))
-    # Measured: at most 82 degrees.
-    assert turn.max() < FOLD_DEGREES, turn.max()
+    # Measured: at most 43 degrees (82 with the skin between the margins carried by the
+    # nearer lid, as a shutting eye carries it).
+    assert turn.max() < 60.0, turn.max()
+
+
+def test_only_the_shapes_that_shut_an_eye_carry_its_opening_as_a_shut_eye_does() -> None:
+    lib = default_library()
+    shut = {
+        (name, eye)
+        for name, shape in lib.shapes.items()
+        for eye in ("left", "right")
+        if shuts(shape, eye)
+    }
+    assert shut == {("eyeBlinkLeft", "left"), ("eyeBlinkRight", "right")}, shut
 
 
 #: Targets whose upper lip passes through the lower one at weight 1 (the lowest the
@@ -1103,13 +1106,53 @@ def test_each_emotion_has_a_looping_clip_with_a_blink(name: str) -> None:
     assert all(((v >= 0.0) & (v <= 1.0)).all() for v in fps.values())
     # The emotion peaks and holds: at least 0.8 for 0.4 s or more.
     assert w[name].max() >= 0.8 and (w[name] >= 0.8).sum() * step >= 0.4
-    # One natural blink: shut (>= 0.9) briefly, more than half closed for 50-400 ms,
-    # once.
+    # One natural blink: more than half way to its peak for 50-400 ms, once. Its peak
+    # closes what the emotion leaves open (see the next test), 0.7 or more.
     blink = w["blink"]
-    shut = blink >= 0.5
-    assert blink.max() >= 0.9
+    shut = blink >= 0.5 * blink.max()
+    assert blink.max() >= 0.7
     assert 0.05 <= shut.sum() * step < 0.4, shut.sum() * step
     assert np.count_nonzero(np.diff(shut.astype(np.int8)) == 1) == 1
+
+
+def _lid_closure(weights: Mapping[str, float], eye: str) -> float:
+    """How much of an eye's opening the lids close together under ``weights`` (1: the
+    margins meet, as blink at weight 1 makes them), from the library's definitions."""
+    lib = default_library()
+    total = 0.0
+    for target, w in weights.items():
+        for shape, x in lib.weights_of(target).items():
+            for mover in lib.shapes[shape].movers:
+                if isinstance(mover, Lid) and mover.eye == eye:
+                    total += w * x * mover.close
+    return total
+
+
+@pytest.mark.parametrize("name", EMOTIONS)
+def test_each_clips_blink_shuts_the_lids_and_presses_them_no_further(
+    models: Models, name: str
+) -> None:
+    """At its blink's height a clip's lids are shut, as blink's are, and they close no
+    more of the opening than blink alone does: an emotion that narrows the eyes (joy's,
+    sadness's, anger's and disgust's squints) blinks less, or its lids would press
+    through each other and fold the skin at the corners (with every blink at weight 1,
+    the joy clip's shut frame folded 114 skin triangles on seed 1, plain blink 58)."""
+    clip = default_library().clips[name]
+    times = np.arange(0.0, clip.duration + 1e-9, 1 / 30)
+    tracks = clip.weights_at(times)
+    frames = [{t: w[k] for t, w in tracks.items()} for k in range(len(times))]
+    for side in ("left", "right"):
+        # Measured: 0.99-1.0 at the height of joy's, sadness's, anger's and disgust's
+        # blinks; fear and surprise hold the lids wider than neutral, and their blinks
+        # at weight 1 close 0.85-0.86 of the neutral opening, which shuts them.
+        most = max(_lid_closure(w, side) for w in frames)
+        assert most <= 1.0 + 1e-6, (side, most)
+    weights = frames[int(np.argmax(tracks["blink"]))]
+    for who in PEOPLE:
+        model = models(who)
+        for side in ("left", "right"):
+            shut, count, gap = lids_shut(model, side, weights)
+            assert shut, (who, side, weights, count, gap)
 
 
 def _clip_frames(model: facesdk.FaceModel, name: str) -> Iterator[Array]:
@@ -1125,13 +1168,13 @@ def _clip_frames(model: facesdk.FaceModel, name: str) -> Iterator[Array]:
 #: triangle's normal and how many turn > 90 degrees (its blink's lids and its emotion's
 #: lid shapes; see the fold test).
 CLIP_FOLDS_MEASURED = {
-    # The first frame that folds, and how: the lids' corners as they blink or squint.
-    "joy": "frame 14: 131 deg, 1 triangle",
-    "sadness": "frame 21: 99 deg, 1 triangle",
-    "anger": "frame 12: 107 deg, 1 triangle",
-    "fear": "frame 10: 155 deg, 1 triangle",
-    "disgust": "frame 13: 122 deg, 1 triangle",
-    "surprise": "frame 37: 107 deg, 2 triangles (the blink)",
+    # Only the blink's frames fold (the next test): the first, and how many fold.
+    "joy": "frame 30: 170 deg, 15 triangles; 5 frames fold, at most 55 triangles",
+    "sadness": "frame 38: 91 deg, 1 triangle; 7 frames fold, at most 74 triangles",
+    "anger": "frame 25: 111 deg, 2 triangles; 5 frames fold, at most 79 triangles",
+    "fear": "frame 43: 173 deg, 22 triangles; 4 frames fold, at most 80 triangles",
+    "disgust": "frame 28: 109 deg, 2 triangles; 5 frames fold, at most 53 triangles",
+    "surprise": "frame 38: 176 deg, 65 triangles; 4 frames fold, at most 78 triangles",
 }
 
 
@@ -1150,6 +1193,23 @@ CLIP_FOLDS_MEASURED = {
 def test_clip_frames_fold_no_skin(models: Models, name: str) -> None:
     model = models("seed1")
     for k, d in enumerate(_clip_frames(model, name)):
+        turn = seen_turns(model, d)
+        assert turn.max() <= FOLD_DEGREES, (f"frame {k}", turn.max(), (turn > FOLD_DEGREES).sum())
+
+
+@pytest.mark.parametrize("name", EMOTIONS)
+def test_clip_frames_fold_no_skin_but_in_the_blink(models: Models, name: str) -> None:
+    """Every frame of a clip away from its blink folds no skin triangle: the emotion's
+    onset, hold and release (measured on seed 1: at most 24-57 degrees; before the
+    shapes that narrow or widen an eye spread their change evenly, 31-38 of the 61-73
+    frames of the joy, sadness, anger, fear and disgust clips folded, the blink's
+    among them)."""
+    model = models("seed1")
+    clip = default_library().clips[name]
+    blink = clip.weights_at(np.arange(0.0, clip.duration + 1e-9, 1 / 30))["blink"]
+    for k, d in enumerate(_clip_frames(model, name)):
+        if blink[k] > 0.0:
+            continue
         turn = seen_turns(model, d)
         assert turn.max() <= FOLD_DEGREES, (f"frame {k}", turn.max(), (turn > FOLD_DEGREES).sum())
 

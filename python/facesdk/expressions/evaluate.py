@@ -29,7 +29,7 @@ from ..landmarks import LANDMARK_INDEX
 from .fields import FaceFrame, kept, smooth_weight
 from .library import Gaze, Library, Lid, Move, Oppose, Push, Rotate, Shape, default_library
 
-__all__ = ["SMOOTHING", "MorphSet", "morph_set"]
+__all__ = ["SMOOTHING", "MorphSet", "morph_set", "shuts"]
 
 Array = NDArray[np.float64]
 F32 = NDArray[np.float32]
@@ -54,6 +54,25 @@ OPENING_LO, OPENING_HI = 0.15, 0.55
 CORNER_BEYOND = 0.5
 #: Beyond the eye corners the lids' turn fades out over this many degrees of azimuth.
 CORNER_FADE_DEG = 30.0
+#: A shape whose lids of one eye close at least this fraction of its opening together
+#: shuts that eye (see :func:`shuts`).
+SHUT_CLOSURE = 0.95
+
+
+def shuts(shape: Shape, eye: str) -> bool:
+    """Whether ``shape`` shuts ``eye``: its lids of that eye close together by at
+    least ``SHUT_CLOSURE`` of the opening.
+
+    The two kinds move the skin between the lids' margins differently. A shape that
+    shuts the eye must bring the margins together exactly: the skin there follows the
+    nearer lid, and the skin the lids carry is left out of the target's smoothing,
+    which would pull the margins apart. A shape that narrows or widens the opening
+    spreads the change evenly over the skin between the margins, so no point overtakes
+    the one beside it, and the target is smoothed like any other; pressing the slivers
+    of skin at the eye's corners into a step as the shutting kind does folds them over
+    (eyeSquint, eyeLookDown and cheekSquint did, 1-17 triangles a face)."""
+    closing = sum(max(m.close, 0.0) for m in shape.movers if isinstance(m, Lid) and m.eye == eye)
+    return closing >= SHUT_CLOSURE
 
 
 @dataclass(frozen=True, eq=False)
@@ -377,8 +396,9 @@ class _Context:
             )
         return geo
 
-    def _lid_field(self, lid: Lid, points: Array) -> Array:
-        """Displacement of points by a lid's turn about its eyeball's centre."""
+    def _lid_field(self, lid: Lid, points: Array, shut: bool = True) -> Array:
+        """Displacement of points by a lid's turn about its eyeball's centre, as part
+        of a shape that shuts the eye or not (see :func:`shuts`)."""
         out = np.zeros_like(points)
         geo = self._lid_geometry(lid.eye, points)
         if geo is None:
@@ -401,8 +421,15 @@ class _Context:
         # it by a third of the opening), it then never pushes that skin over the skin
         # above it.
         off = (np.clip(1.0 - m, 0.0, 1.0) if lid.which == "lower" else side) * reach
-        # Opening wider, the lid rises off the eyeball and the skin behind it stays.
-        in_band = np.where(on_ball, 0.0 if lid.close < 0 else side, off)
+        if not shut:
+            # Narrowing or widening: each lid carries the skin between the margins in
+            # proportion to its nearness, so the opening's skin keeps its order.
+            side = np.clip(m if lid.which == "upper" else 1.0 - m, 0.0, 1.0)
+            off = side * reach
+            in_band = np.where(on_ball, side, off)
+        else:
+            # Opening wider, the lid rises off the eyeball and the skin behind it stays.
+            in_band = np.where(on_ball, 0.0 if lid.close < 0 else side, off)
         w = np.where(geo.band, in_band, np.where(beyond, reach, 0.0)) * geo.fade
         angles = sign * lid.close * geo.opening * w
         # Each point turns along its own meridian of the eyeball, so its elevation
@@ -464,7 +491,7 @@ class _Context:
         parts: dict[str, Array] = {}
         for m in shape.movers:
             if isinstance(m, Lid):
-                control += self._lid_field(m, self.control)
+                control += self._lid_field(m, self.control, shuts(shape, m.eye))
             elif isinstance(m, Oppose):
                 other, _ = self.shape(self.library.shapes[m.shape])
                 control -= self.frame.weight(m.region, self.control, self.forced)[:, None] * other
@@ -610,16 +637,20 @@ def morph_set(
         contacts=_lip_pairs(model),
         up=[float(x) for x in ctx.frame.axes[1]],
     )
-    # Smoothing leaves out the skin hidden behind the eyeballs, which joins the lids,
-    # and, in the shapes that turn a lid, the skin the lid carries: its turn over the
-    # eyeball is smooth already, and its margin must meet the other lid's.
+    # Smoothing leaves out the skin hidden behind the eyeballs, which joins the lids and
+    # which a shut eye's lids fold away, and, in the shapes that shut an eye, the skin
+    # its lids carry: their turn over the eyeball is smooth already, and the margins
+    # must meet. A shape that narrows or widens an eye smooths all the skin around it,
+    # the hidden skin too: its lids spread their change evenly over it, and smoothing
+    # the skin it joins without it would tear the two apart where they meet, at the
+    # lids' margins (a fold or two at the corners on most faces).
     skin = np.asarray(model.geometry.vertices, np.float64)
     near_eye: dict[str, NDArray[np.bool_]] = {}
-    hidden = np.zeros(len(skin), bool)
+    hidden_in: dict[str, NDArray[np.bool_]] = {}
     for side in ("right", "left"):
         centre, radius = ctx.frame.eye(side)
         rho = np.linalg.norm(skin - centre, axis=1)
-        hidden |= rho < radius
+        hidden_in[side] = rho < radius
         near_eye[side] = rho < radius + (LID_FULL_MM + LID_FADE_MM) * ctx.frame.unit
     # Each shape's skin target starts on the native threads as soon as its control
     # displacement is known, while the next shape is evaluated here.
@@ -627,10 +658,13 @@ def morph_set(
     for name in basis:
         shape = lib.shapes[name]
         c, moves = ctx.shape(shape)
-        skip = hidden.copy()
-        for m in shape.movers:
-            if isinstance(m, Lid):
-                skip |= near_eye[m.eye]
+        eyes = {m.eye for m in shape.movers if isinstance(m, Lid)}
+        skip = np.zeros(len(skin), bool)
+        for side in ("right", "left"):
+            if side not in eyes:
+                skip |= hidden_in[side]
+            elif shuts(shape, side):
+                skip |= hidden_in[side] | near_eye[side]
         c32 = require(c, np.float32)
         builder.add(c32, skip, shape.contact)
         shapes.append((c32, moves))
