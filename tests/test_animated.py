@@ -448,7 +448,9 @@ def test_one_animation_per_clip_drives_every_moving_node(face: Glb) -> None:
         # neutral -> onset -> hold -> release -> neutral, with a blink, looping cleanly
         main = weights[:, names.index(anim.name)]
         assert main[0] == main[-1] == 0.0 and main.max() > 0.9
-        assert weights[:, names.index("blink")].max() > 0.95
+        # The blink closes what the emotion leaves open (0.71-1 of blink's weight).
+        peak = max(k.weight for k in clip.tracks["blink"])
+        assert peak >= 0.7 and weights[:, names.index("blink")].max() > 0.95 * peak
         np.testing.assert_array_equal(weights[0], weights[-1])
 
 
