@@ -534,25 +534,14 @@ def test_surprise_raises_the_brows_and_opens_the_jaw(models: Models, who: str) -
     assert delta_mm(model, "surprise")[lower_lip_centre(model), 1] < -5.0
 
 
-@pytest.mark.parametrize(
-    "who",
-    [
-        *PEOPLE,
-        pytest.param(
-            "scan",
-            marks=pytest.mark.xfail(
-                strict=True,
-                reason="on the scan the outer end of the left brow rises 0.6 mm (eighths from "
-                "the nose: 3.4, 1.9, 2.2, 3.7, 4.7, 4.3, 2.3, 0.6 mm): its brow reaches "
-                "farther out than the anchors the definitions place from its landmarks",
-            ),
-        ),
-    ],
-)
+@pytest.mark.parametrize("who", ["generic", *PEOPLE, "scan"])
 def test_surprise_raises_the_whole_brow(models: Models, who: str) -> None:
     model = models(who)
     for side in ("left", "right"):
         rise = brow_profile(model, side, "surprise")
+        # Measured: every eighth 1.2-6.1 mm; the scan's outer end 1.2-1.3 mm (0.6-0.7 mm
+        # with browOuterUp's region reaching 21 mm past its anchor, not 39: the scan's
+        # brows reach farther out than the synthetic people's).
         assert rise.min() > 1.0, (side, np.round(rise, 2))
 
 
