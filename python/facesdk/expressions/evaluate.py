@@ -69,8 +69,8 @@ def shuts(shape: Shape, eye: str) -> bool:
     which would pull the margins apart. A shape that narrows or widens the opening
     spreads the change evenly over the skin between the margins, so no point overtakes
     the one beside it, and the target is smoothed like any other; pressing the slivers
-    of skin at the eye's corners into a step as the shutting kind does folds them over
-    (eyeSquint, eyeLookDown and cheekSquint did, 1-17 triangles a face)."""
+    of skin at the eye's corners into a step as the shutting kind does folded them over
+    (the squints, eyeWide, eyeLookDown and cheekSquint, up to 17 triangles a face)."""
     closing = sum(max(m.close, 0.0) for m in shape.movers if isinstance(m, Lid) and m.eye == eye)
     return closing >= SHUT_CLOSURE
 
@@ -396,7 +396,7 @@ class _Context:
             )
         return geo
 
-    def _lid_field(self, lid: Lid, points: Array, shut: bool = True) -> Array:
+    def _lid_field(self, lid: Lid, points: Array, shut: bool) -> Array:
         """Displacement of points by a lid's turn about its eyeball's centre, as part
         of a shape that shuts the eye or not (see :func:`shuts`)."""
         out = np.zeros_like(points)
@@ -404,32 +404,29 @@ class _Context:
         if geo is None:
             return out
         rho, reach, on_ball, m = geo.rho, geo.reach, geo.on_ball, geo.m
-        if lid.which == "upper":
-            beyond = geo.beyond_upper
-            side = 1.0 - smooth_weight((m - OPENING_LO) / (OPENING_HI - OPENING_LO))
-            sign = 1.0
-        else:
-            beyond = geo.beyond_lower
-            side = 1.0 - smooth_weight((1.0 - m - OPENING_LO) / (OPENING_HI - OPENING_LO))
-            sign = -1.0
-        # Between the margins: the skin on the eyeball (the hidden skin that joins the
-        # lids) by how near this lid's margin it is; the upper lid's rim off the eyeball
-        # likewise, times its reach, so that a margin vertex turns with its lid whichever
-        # side of the margin's sampled curve it falls and the rim reaches the lower
-        # margin whole when the lid shuts. The lower lid's rim off the eyeball (at the
-        # corners) in proportion to how near its margin it is: rising (a squint raises
-        # it by a third of the opening), it then never pushes that skin over the skin
-        # above it.
-        off = (np.clip(1.0 - m, 0.0, 1.0) if lid.which == "lower" else side) * reach
-        if not shut:
-            # Narrowing or widening: each lid carries the skin between the margins in
-            # proportion to its nearness, so the opening's skin keeps its order.
-            side = np.clip(m if lid.which == "upper" else 1.0 - m, 0.0, 1.0)
-            off = side * reach
-            in_band = np.where(on_ball, side, off)
-        else:
-            # Opening wider, the lid rises off the eyeball and the skin behind it stays.
+        upper = lid.which == "upper"
+        beyond = geo.beyond_upper if upper else geo.beyond_lower
+        sign = 1.0 if upper else -1.0
+        # How near this lid's margin a point between the margins is (0 at the other's).
+        near = np.clip(m if upper else 1.0 - m, 0.0, 1.0)
+        if shut:
+            # Between the margins, in a shape that shuts the eye: the skin on the
+            # eyeball (the hidden skin that joins the lids) by how near this lid's
+            # margin it is; the upper lid's rim off the eyeball likewise, times its
+            # reach, so that a margin vertex turns with its lid whichever side of the
+            # margin's sampled curve it falls and the rim reaches the lower margin whole
+            # when the lid shuts. The lower lid's rim off the eyeball (at the corners)
+            # in proportion to how near its margin it is: rising, it then never pushes
+            # that skin over the skin above it. Opening wider, the lid rises off the
+            # eyeball and the skin behind it stays.
+            side = 1.0 - smooth_weight((near - OPENING_LO) / (OPENING_HI - OPENING_LO))
+            off = (side if upper else near) * reach
             in_band = np.where(on_ball, 0.0 if lid.close < 0 else side, off)
+        else:
+            # Narrowing or widening: each lid carries the skin between the margins, on
+            # the eyeball and off it, in proportion to its nearness, so the opening's
+            # skin keeps its order.
+            in_band = np.where(on_ball, near, near * reach)
         w = np.where(geo.band, in_band, np.where(beyond, reach, 0.0)) * geo.fade
         angles = sign * lid.close * geo.opening * w
         # Each point turns along its own meridian of the eyeball, so its elevation
