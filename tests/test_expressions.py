@@ -545,6 +545,25 @@ def test_surprise_raises_the_whole_brow(models: Models, who: str) -> None:
         assert rise.min() > 1.0, (side, np.round(rise, 2))
 
 
+@pytest.mark.parametrize("who", ["generic", *PEOPLE])
+def test_jaw_left_carries_the_lower_lip_and_teeth_to_the_persons_left(
+    models: Models, who: str
+) -> None:
+    model = models(who)
+    d = delta_mm(model, "jawLeft")
+    lower = np.asarray(model.parts["mouth_lower"], np.int64)
+    upper = np.asarray(model.parts["mouth_upper"], np.int64)
+    teeth = part_delta_mm(model, "mouth_teeth_lower", {"jawLeft": 1.0})
+    # Measured: the lower lip's middle and the lower teeth 6.2-7.1 mm, the lower lip's
+    # edge at its corners 1.9-2.3 mm (held by the cheeks: moving 7 mm there against the
+    # still upper lip, it folded a triangle inside each corner), the upper lip at most
+    # 0.44 mm, the upper teeth not at all.
+    assert d[lower_lip_centre(model), 0] > 5.0 and teeth[:, 0].mean() > 5.0
+    assert 1.0 < d[lower, 0].min() < 0.5 * d[lower, 0].max()
+    assert np.abs(d[upper]).max() < 1.0
+    assert np.abs(part_delta_mm(model, "mouth_teeth_upper", {"jawLeft": 1.0})).max() < 0.01
+
+
 @pytest.mark.parametrize("who", ["generic", *PEOPLE, "scan"])
 def test_jaw_open_drops_the_lower_lip_and_teeth_not_the_upper_teeth(
     models: Models, who: str
@@ -831,8 +850,6 @@ FLIPS_MEASURED = {
     # emotions) fold nothing: see ``shuts`` in facesdk/expressions/evaluate.py.
     "eyeBlinkLeft": "168-178 deg, 29-46 triangles at the eye's corners",
     "eyeBlinkRight": "171-175 deg, 23-40 triangles at the eye's corners",
-    "jawLeft": "90-102 deg, 1 triangle of the upper lip inside the mouth corner",
-    "jawRight": "92-102 deg, 1 triangle of the upper lip inside the mouth corner",
     "blink": "171-178 deg, 53-86 triangles at the eyes' corners",
 }
 #: A triangle folds over when its normal turns past 90 degrees; no shape turns skin that
