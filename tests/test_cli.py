@@ -299,6 +299,21 @@ def test_build_without_photos_and_with_some(tmp_path: Path, marks_doc: dict[str,
     out = run("build", marks, "-o", tmp_path / "some", "--texture-size", "256")
     assert out.returncode == 0, out.stderr
     assert "from 3 photos" in out.stdout
+    # The lids are fitted to the front photo, each eye reported; or kept, on request.
+    fitted = [line for line in out.stdout.splitlines() if "eyelids:" in line]
+    assert len(fitted) == 2 and "upper lid" in fitted[0] and "of 25 columns" in fitted[0]
+    kept = run(
+        "build",
+        marks,
+        "-o",
+        tmp_path / "kept",
+        "--texture-size",
+        "64",
+        "--no-eyelids",
+        "--no-expressions",
+    )
+    assert kept.returncode == 0, kept.stderr
+    assert "eyelids:" not in kept.stdout
     texture = cv2.imread(str(tmp_path / "some" / "texture.png"))
     assert texture.shape == (256, 256, 3)
     # A photo whose size disagrees with its marks is refused before anything is written.

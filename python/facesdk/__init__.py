@@ -45,6 +45,7 @@ if TYPE_CHECKING:
         glb_bytes,
         write_glb,
     )
+    from .eyelids import fit_eyelids
     from .landmarks import LANDMARKS, VIEWS
     from .marks import (
         Subject,
@@ -110,6 +111,7 @@ __all__ = [
     "decompress_glb",
     "deform",
     "errors",
+    "fit_eyelids",
     "glb_bytes",
     "global_adaptation",
     "import_csv",
@@ -179,6 +181,7 @@ _HOME = {
         "marks",
     ),
     "FaceModel": "model",
+    "fit_eyelids": "eyelids",
     "load_model": "animated",
     **dict.fromkeys(("PhotoInfo", "load_photo", "read_photo_info"), "photos"),
     **dict.fromkeys(

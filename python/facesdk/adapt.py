@@ -28,7 +28,7 @@ from . import _core
 from ._arrays import check_int, check_number, numbers, points, triangles, vector
 from .errors import AdaptationError
 from .head import SurfaceMesh, generic_head
-from .head.mesh import vertex_normals
+from .head.mesh import MM, vertex_normals
 from .landmarks import LANDMARK_INDEX, LANDMARKS
 from .model import FaceModel
 from .rig import Attachment, attach, deform
@@ -399,14 +399,6 @@ def adapt(
         for name, mv in zip(mouth_names, moved_others[1:], strict=True)
     }
     moved = geometry.astype(np.float32)
-    att = attach(
-        moved,
-        control,
-        head.control_faces,
-        node_sides=head.node_sides,
-        triangle_sides=head.control_sides,
-        welds=head.control_cut,
-    )
     eyes = {}
     landmarks = {
         n: np.einsum("j,jk->k", weights[i], moved[nodes[i]].astype(np.float64))
@@ -426,6 +418,15 @@ def adapt(
                 eye.uvs,
             )
         landmarks[f"{side}_pupil"] = pupil_new
+    moved, control = _drape_lids(head, moved, control, eyes)
+    att = attach(
+        moved,
+        control,
+        head.control_faces,
+        node_sides=head.node_sides,
+        triangle_sides=head.control_sides,
+        welds=head.control_cut,
+    )
     skin = SurfaceMesh(
         moved,
         head.geometry.faces,
@@ -451,6 +452,121 @@ def adapt(
         attach_sides=(head.node_sides, head.control_sides),
         outlines=outlines,
     )
+
+
+#: How far (mm) beyond the generic eyeball the lids' corrections reach (tapering off
+#: beyond the first), and the Jacobi passes that spread them smoothly over that skin.
+DRAPE_REACH_MM, DRAPE_FULL_MM = 9.0, 5.0
+DRAPE_PASSES = 150
+DRAPE_TOLERANCE_MM = 0.01
+
+
+def _drape_lids(
+    head: Any, skin: NDArray[np.float32], control: Array, eyes: dict[str, SurfaceMesh]
+) -> tuple[NDArray[np.float32], Array]:
+    """The skin around each eye laid over its eyeball as the generic head's is.
+
+    An eyeball keeps its size while the head around it is scaled along each axis and
+    bent by the adaptation, so its lids may pass into it (the white of the eye then
+    shows through them) or the skin hidden behind it in the opening come out in front.
+    Each skin vertex near an eye that lies outside the generic eyeball (its lids, and
+    the corners beyond it) is kept at least as far outside the adapted one, up to the
+    lid's thickness; each that lies behind it, at least as far behind, up to the
+    opening's depth. The corrections are radial from the eyeball's centre, spread
+    over the skin around them so that no crease shows, and fade out within
+    :data:`DRAPE_REACH_MM` of the eyeball; the control nodes (each a skin vertex)
+    move with their vertices. Unchanged where nothing is wrong.
+    """
+    from ._mesh import fit_sphere  # noqa: PLC0415
+    from .head.shape import LID_MARGIN, LID_THICKNESS, fissure  # noqa: PLC0415
+
+    rest = np.asarray(head.geometry.vertices, np.float64)
+    v = np.asarray(skin, np.float64)
+    faces = np.asarray(head.geometry.faces, np.int64)
+    edges = np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]])
+    n = len(v)
+    degree = np.bincount(edges.ravel(), minlength=n).astype(np.float64)
+    push = np.zeros(n)
+    direction = np.zeros_like(v)
+    for side in ("right", "left"):
+        c0, r0 = fit_sphere(np.asarray(head.eyes[f"{side}_sclera"].vertices, np.float64))
+        c1, r1 = fit_sphere(np.asarray(eyes[f"{side}_sclera"].vertices, np.float64))
+        before = (np.linalg.norm(rest - c0, axis=1) - r0) / MM
+        near = np.flatnonzero((before < DRAPE_REACH_MM) & ((rest - c0) @ _FORWARD > -0.3 * r0))
+        rel = v[near] - c1
+        dist = np.linalg.norm(rel, axis=1)
+        after = (dist - r1) / MM
+        b = before[near]
+        # The skin in the eye's opening and at its margins (on the eyeball or beyond it
+        # at the corners) is no lid: it stays.
+        mm = rest[near] / MM
+        upper, lower = fissure(np.abs(mm[:, 0]))
+        in_opening = (mm[:, 1] < upper + LID_MARGIN) & (mm[:, 1] > lower - LID_MARGIN)
+        b = np.where(in_opening, np.minimum(b, 0.0), b)
+        # Outward only, and only where the skin lay outside: what is clear enough (to
+        # within the float noise of the meshes) stays.
+        deficit = np.minimum(b, LID_THICKNESS) - after
+        low = np.where(b > 0.3, np.where(deficit > DRAPE_TOLERANCE_MM, deficit, 0.0), -np.inf)
+        high = np.where(b < -0.3, 0.0, np.inf)
+        if not (low > 0).any():
+            continue
+        # A field within the bounds at every vertex and smooth between them, zero
+        # beyond the reach: start from the bounds and let the passes spread them over
+        # the skin near the eye (its neighbours beyond count as zero), then taper it
+        # off toward the reach so that it ends without a kink.
+        local = np.full(n, -1)
+        local[near] = np.arange(len(near))
+        e = local[edges[(local[edges[:, 0]] >= 0) | (local[edges[:, 1]] >= 0)]]
+        into, fro = np.concatenate([e[:, 0], e[:, 1]]), np.concatenate([e[:, 1], e[:, 0]])
+        keep = into >= 0
+        into, fro = into[keep], fro[keep]
+        deg = degree[near]
+        p = np.clip(np.zeros(len(near)), low, high)
+        for _ in range(DRAPE_PASSES):
+            padded = np.append(p, 0.0)  # index -1: a neighbour beyond the reach
+            total = np.bincount(into, padded[fro], len(near))
+            p = np.clip(total / np.maximum(deg, 1.0), low, high)
+        taper = np.clip((DRAPE_REACH_MM - before[near]) / (DRAPE_REACH_MM - DRAPE_FULL_MM), 0, 1)
+        p = np.maximum(p * taper * taper * (3.0 - 2.0 * taper), np.maximum(low, 0.0))
+        # Its last micrometres are left out: the skin there stays exactly where it was.
+        p[p < DRAPE_TOLERANCE_MM / 10] = 0.0
+        push[near] += p
+        direction[near] = rel / np.maximum(dist, 1e-12)[:, None]
+    if not push.any():
+        return skin, control
+    out = (v + (push * MM)[:, None] * direction).astype(np.float32)
+    # Every control node is a skin vertex of the generic head: it moves with it, to
+    # exactly where the skin vertex now is.
+    index = _control_vertices_on_skin(head)
+    moved = push[index] != 0.0
+    control = control.copy()
+    control[moved] = out[index[moved]]
+    return out, control
+
+
+#: The generic head looks along +Z.
+_FORWARD = np.array([0.0, 0.0, 1.0])
+
+
+def _control_vertices_on_skin(head: Any) -> NDArray[np.int64]:
+    """The skin vertex each control node of the generic head is (they are picked from
+    the skin's grid)."""
+    kept = _ON_SKIN.get(id(head))
+    if kept is not None and kept[0] is head:
+        return kept[1]
+    skin = np.ascontiguousarray(np.asarray(head.geometry.vertices, np.float32))
+    control = np.ascontiguousarray(np.asarray(head.control_vertices, np.float32))
+    rows = {row.tobytes(): i for i, row in enumerate(skin)}
+    found = np.array([rows.get(row.tobytes(), -1) for row in control], np.int64)
+    if (found < 0).any():
+        raise AdaptationError("generic head: a control node is not a skin vertex")
+    _ON_SKIN[id(head)] = (head, found)
+    return found
+
+
+#: :func:`_control_vertices_on_skin` of each generic head loaded (there are at most a
+#: few: one per detail).
+_ON_SKIN: dict[int, tuple[Any, NDArray[np.int64]]] = {}
 
 
 def _fit_outlines(

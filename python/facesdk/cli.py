@@ -324,6 +324,7 @@ def _cmd_demo(args: argparse.Namespace) -> int:
     print(f"  {result.marks_path}")
     _print_build(result.build, result.marks_path)
     _print_outlines(result.build.model)
+    _print_eyelids(result.build.model)
     print(f"  {result.out_dir / 'overlays'}: {len(result.overlays)} overlay pictures")
     print(f"  3-D error against the known head: {result.error_mm:.2f} mm RMS over 14 points")
     if result.likeness is not None:
@@ -351,6 +352,14 @@ def _print_outlines(model: Any) -> None:
         print(f"  note: {note}")
 
 
+def _print_eyelids(model: Any) -> None:
+    fit = getattr(model, "eyelids", None)
+    if fit is None:
+        return
+    for line in fit.lines():
+        print(f"  eyelids: {line}")
+
+
 def _cmd_build(args: argparse.Namespace) -> int:
     from .pipeline import build
 
@@ -372,6 +381,7 @@ def _cmd_build(args: argparse.Namespace) -> int:
             library=library,
             glb_texture_size=args.glb_texture_size,
             outlines=not args.no_outlines,
+            eyelids=not args.no_eyelids,
         )
     finally:
         if progress is not None:
@@ -379,6 +389,7 @@ def _cmd_build(args: argparse.Namespace) -> int:
     print(f"{args.marks}: face model written to {args.output}")
     _print_build(result, args.marks)
     _print_outlines(result.model)
+    _print_eyelids(result.model)
     if args.overlay is not None:
         from .marks import load_marks
         from .overlay import write_outline_overlays, write_overlays
@@ -826,6 +837,11 @@ def build_parser() -> argparse.ArgumentParser:
         "--no-outlines",
         action="store_true",
         help="shape the head from the 14 points alone, not also from the photos' outlines",
+    )
+    b.add_argument(
+        "--no-eyelids",
+        action="store_true",
+        help="keep the generic head's eye openings, not fitted to the front photo",
     )
     b.add_argument(
         "--overlay",

@@ -60,6 +60,9 @@ class FaceModel:
     outlines : facesdk.silhouette.OutlineFit or None
         How the head was fitted to the photos' outlines (:func:`facesdk.adapt` with
         photos): the person's mask in each photo and the distances before and after.
+    eyelids : facesdk.eyelids.EyelidFit or None
+        How the lids were fitted to the front photo (:func:`facesdk.fit_eyelids`): how
+        far each lid moved and the openings before and after.
     """
 
     geometry: SurfaceMesh
@@ -79,6 +82,7 @@ class FaceModel:
     seam: NDArray[np.uint32] = field(default_factory=lambda: np.zeros((0, 2), np.uint32))
     attach_sides: tuple[NDArray[np.uint8], NDArray[np.uint8]] | None = None
     outlines: Any = None
+    eyelids: Any = None
 
     def with_expressions(self, names: Any = None, *, library: Library | None = None) -> FaceModel:
         """This model with its expressions evaluated as morph targets: ``names`` (shapes

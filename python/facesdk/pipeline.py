@@ -26,6 +26,7 @@ from ._views import STANDARD_VIEWS
 from .adapt import adapt
 from .animated import model_glb, still_glb
 from .errors import ExportError, ReconstructionError, RenderError
+from .eyelids import fit_eyelids
 from .head import SurfaceMesh
 from .marks import Subject, check_ipd_mm, load_marks
 from .model import FaceModel
@@ -52,7 +53,16 @@ __all__ = [
 
 #: The stages :func:`build` reports to its ``progress`` callback, in order (``texture``
 #: only when the marks name photos, ``previews`` only when asked for).
-BUILD_STAGES = ("reconstruct", "adapt", "texture", "expressions", "previews", "export", "write")
+BUILD_STAGES = (
+    "reconstruct",
+    "adapt",
+    "eyelids",
+    "texture",
+    "expressions",
+    "previews",
+    "export",
+    "write",
+)
 #: Largest side of a picture :func:`view_camera` frames (the renderer's limit).
 MAX_PICTURE_SIDE = 16384
 
@@ -231,6 +241,7 @@ def build(
     library: Library | None = None,
     glb_texture_size: int = 1024,
     outlines: bool = True,
+    eyelids: bool = True,
 ) -> BuildResult:
     """Reconstruct, adapt and texture a face from a marks file and its photos, and give
     it its expressions.
@@ -263,6 +274,10 @@ def build(
         the masks of ``images[].mask``, else GrabCut): the skull's height and length,
         the forehead, nose bridge, jaw line and chin beyond what the 14 points say.
         The report is ``result.model.outlines``.
+    eyelids
+        Fit each eye's lids to the front photo (:func:`facesdk.fit_eyelids`): the
+        generic head's eyes stand wider open than most people's. The report is
+        ``result.model.eyelids``.
 
     Raises
     ------
@@ -292,6 +307,12 @@ def build(
     model = adapt(rec, detail=detail, photos=outline_photos, masks=masks)
     del outline_photos
     release_free_memory()
+    if photos and eyelids:
+        stage("eyelids")
+        front = next((v for v in rec.views if v.view == "front"), None)
+        if front is not None and "front" in photos:
+            model = fit_eyelids(model, front, photos["front"])
+        release_free_memory()
     texture_png = None
     if photos:
         stage("texture")

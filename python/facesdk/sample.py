@@ -23,6 +23,7 @@ from numpy.typing import NDArray
 from ._colour import linear_to_srgb8, srgb8_to_linear
 from ._io import encode_image, write_bytes_atomic, write_json_atomic
 from .adapt import adapt
+from .eyelids import with_eyelids
 from .head import generic_head
 from .model import FaceModel
 from .pipeline import LoadedFace
@@ -69,6 +70,10 @@ class PhotographedSubject:
     lit : bool
         Whether the photos were taken in the room light (else in the skin's own
         colours).
+    eyelids : dict of str to (float, float)
+        How far each eye's (``right``, ``left``) upper and lower lids stand closer to
+        the other than the generic head's, as fractions of its opening (see
+        :func:`facesdk.eyelids.with_eyelids`).
     """
 
     subject: SyntheticSubject
@@ -78,6 +83,7 @@ class PhotographedSubject:
     photos: dict[str, NDArray[np.uint8]]
     exposure: dict[str, NDArray[np.float64]]
     lit: bool = True
+    eyelids: dict[str, tuple[float, float]] | None = None
 
     def photographed(
         self, camera: Camera, *, size: tuple[int, int] | None = None, exposure: str = "front"
@@ -232,6 +238,7 @@ def photographed_subject(
     exposure_spread: float = 0.1,
     distance_m: tuple[float, float] = (0.3, 0.55),
     lit: bool = True,
+    eyelids: bool = True,
 ) -> PhotographedSubject:
     """A synthetic person and their five photos (RGB), reproducible from ``seed``.
 
@@ -240,12 +247,28 @@ def photographed_subject(
     the photos show the skin's own colours (no shading), as tests of the texture step
     against the known texture need. ``exposure_spread`` is the standard deviation of
     each photo's exposure gain (and a third of it for each channel's white balance).
+    With ``eyelids`` the person's eyes are less open than the generic head's, as most
+    people's are (openings of about 8-12 mm at the pupil, against its 13), each a
+    little differently; without, they are the generic head's.
     """
     subject = synthetic_subject(
         seed, noise_px=noise_px, image_size=image_size, distance_m=distance_m
     )
     rng = np.random.default_rng([seed, 7])
     truth = adapt(subject.points)
+    lids: dict[str, tuple[float, float]] = {"right": (0.0, 0.0), "left": (0.0, 0.0)}
+    if eyelids:
+        # A stream of its own, so the skin and the photos are the same with or without.
+        eye_rng = np.random.default_rng([seed, 11])
+        upper, lower = eye_rng.uniform(0.05, 0.3), eye_rng.uniform(0.0, 0.12)
+        lids = {
+            side: (
+                float(upper + eye_rng.uniform(-0.03, 0.03)),
+                float(max(lower + eye_rng.uniform(-0.03, 0.03), 0.0)),
+            )
+            for side in ("right", "left")
+        }
+        truth = with_eyelids(truth, lids)
     skin, iris = procedural_skin(rng, size=texture_size)
     texture = linear_to_srgb8(skin)
     # The true head as the photos show it: skin with the true texture, eyes with the
@@ -267,7 +290,7 @@ def photographed_subject(
         photos[cam.view] = linear_to_srgb8(lin)
     model = truth
     return PhotographedSubject(
-        subject, model, texture, iris.astype(np.float64), photos, exposure, lit
+        subject, model, texture, iris.astype(np.float64), photos, exposure, lit, lids
     )
 
 

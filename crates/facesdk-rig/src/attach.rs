@@ -71,6 +71,10 @@ pub struct AttachmentRef<'a> {
 /// triangle is rejected for the fallback (see [`attach`]).
 const FAR_FACTOR: f64 = 4.0;
 
+/// An exact attachment within this fraction of the nearest triangle's size of the
+/// surface is never rejected as far (see `FAR_FACTOR`).
+const TOUCH: f64 = 1e-3;
+
 /// Slack on the barycentric weights when accepting a solution, before clamping.
 const WEIGHT_SLACK: f64 = 1e-6;
 
@@ -80,6 +84,13 @@ const WEIGHT_SLACK: f64 = 1e-6;
 /// quantized: 1.5 % at the 1.8 mm control spacing there) attaches there exactly, its
 /// weights as solved (down to −`NEAR_SLACK`), rather than falling back.
 const NEAR_SLACK: f64 = 3e-2;
+
+/// Whether an exact solution at distance `d` along its normal is the node's own surface,
+/// the nearest triangle (`size` its longest edge) being `nearest` away: not beyond
+/// `FAR_FACTOR` times that, or within `TOUCH` of the triangle's size.
+fn near_enough(d: f64, nearest: f64, size: f64) -> bool {
+    d.abs() <= FAR_FACTOR * nearest + TOUCH * size + f64::EPSILON
+}
 
 /// One attachment candidate.
 #[derive(Debug, Clone, Copy, Default)]
@@ -466,7 +477,16 @@ pub fn attach_sided(
                 // some distant part of the mesh passing through the node (the back of
                 // the head seen through the lips): the nearest triangle's closest point
                 // is the attachment that follows the node's own surface.
-                let close = |c: &Candidate| c.d.abs() <= FAR_FACTOR * closest.0 + f64::EPSILON;
+                // A node on the control surface itself (a control node's own skin vertex,
+                // a few ULPs or a quantization step off) may get an exact solution a
+                // little off the surface where the normal field tilts: anything within
+                // `TOUCH` of the nearest triangle's size is its own surface too.
+                let size = corners
+                    .get(closest.1.triangle as usize)
+                    .map_or(0.0, |&[a, b, c]| {
+                        (b - a).length().max((c - b).length()).max((a - c).length())
+                    });
+                let close = |cand: &Candidate| near_enough(cand.d, closest.0, size);
                 match best.filter(close).or(near_best.filter(close)) {
                     Some(c) => {
                         *previous = Some(c.triangle);
@@ -518,6 +538,17 @@ mod tests {
         let (r, n) = cubic_roots([-1.0, 0.0, 0.0, 1.0]);
         assert_eq!(n, 1);
         assert!((r[0] - 1.0).abs() < 1e-12);
+    }
+
+    #[test]
+    fn a_node_on_the_surface_is_never_too_far_from_it() {
+        // A control node's own skin vertex a quantization step off the surface, its
+        // exact solution 0.1 µm out where the normal field tilts: its own surface.
+        assert!(near_enough(1e-7, 1e-9, 1e-3));
+        assert!(!near_enough(1e-7, 1e-9, 1e-5));
+        // The normal line of a distant part of the mesh through the node: far.
+        assert!(!near_enough(0.05, 1e-3, 2e-3));
+        assert!(near_enough(3e-3, 1e-3, 2e-3));
     }
 
     #[test]

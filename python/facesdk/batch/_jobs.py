@@ -28,6 +28,7 @@ _BUILD_KEYS = {
     "glb_texture_size",
     "detail",
     "outlines",
+    "eyelids",
     "previews",
     "refine",
     "force",
@@ -130,6 +131,7 @@ def _build_section(raw: object, where: str, base: Path | None) -> dict[str, Any]
     out["detail"] = detail
     for key, default in (
         ("outlines", True),
+        ("eyelids", True),
         ("previews", False),
         ("refine", True),
         ("force", False),

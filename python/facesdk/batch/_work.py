@@ -267,6 +267,7 @@ def _build(job: Job, stages: dict[str, float]) -> dict[str, bytes]:
             glb_texture_size=spec["glb_texture_size"],
             detail=spec["detail"],
             outlines=spec["outlines"],
+            eyelids=spec["eyelids"],
             previews=spec["previews"],
             refine=spec["refine"],
             force=spec["force"],
