@@ -392,3 +392,16 @@ def test_the_outlines_shape_the_head(
     assert after[0] < before[0] - 0.5 and after[0] < 2.0
     assert after[2] < 4.0 and after[3] < 0.6 * before[3]
     assert after[4] > 0.95 > before[4]
+
+
+def test_the_scans_shut_eyes_are_seen_shut(job: Job) -> None:
+    """The scan's eyes are closed: the lid fit finds no opening in its front photo,
+    says the eyes look shut, and keeps the lids as they are."""
+    front = next(v for v in job.rec.views if v.view == "front")
+    plain = job.points_only
+    fitted = facesdk.fit_eyelids(plain, front, job.subject.photos["front"])
+    assert fitted.eyelids is not None
+    lines = fitted.eyelids.lines()
+    print("\n" + "\n".join(lines))
+    assert all(e.columns == 0 and "looks shut" in e.note for e in fitted.eyelids.eyes), lines
+    assert np.array_equal(fitted.geometry.vertices, plain.geometry.vertices)
