@@ -228,10 +228,18 @@ def test_a_person_with_the_generic_eyes_keeps_them() -> None:
         assert abs(eye.upper) < 0.04 and abs(eye.lower) < 0.04, eye
 
 
-def test_eyes_shut_in_the_photo_keep_the_generic_lids_and_say_so() -> None:
+def _fitted_to_lids(upper: float, lower: float) -> tuple[Built, facesdk.FaceModel]:
+    """Seed 3's model fitted to a front photo of its true head with both eyes' lids
+    closer by ``upper`` and ``lower``."""
     b = _built(3)
-    shut = with_eyelids(b.sample.model, {side: (0.9, 0.1) for side in SIDES})
-    fitted = fit_eyelids(b.model, b.front, _photo(b.sample, shut))
+    truth = with_eyelids(b.sample.model, {side: (upper, lower) for side in SIDES})
+    fitted = fit_eyelids(b.model, b.front, _photo(b.sample, truth))
+    assert fitted.eyelids is not None
+    return b, fitted
+
+
+def test_eyes_shut_in_the_photo_keep_the_generic_lids_and_say_so() -> None:
+    b, fitted = _fitted_to_lids(0.9, 0.1)
     assert fitted.eyelids is not None
     for eye in fitted.eyelids.eyes:
         assert eye.columns == 0 and "shut" in eye.note, eye
@@ -241,9 +249,7 @@ def test_eyes_shut_in_the_photo_keep_the_generic_lids_and_say_so() -> None:
 
 
 def test_eyes_nearly_shut_in_the_photo_keep_some_opening() -> None:
-    b = _built(3)
-    squinting = with_eyelids(b.sample.model, {side: (0.55, 0.25) for side in SIDES})
-    fitted = fit_eyelids(b.model, b.front, _photo(b.sample, squinting))
+    _, fitted = _fitted_to_lids(0.55, 0.25)
     assert fitted.eyelids is not None
     for eye in fitted.eyelids.eyes:
         assert abs(eye.upper + eye.lower - MAX_CLOSURE) < 1e-6, eye

@@ -467,15 +467,15 @@ def _drape_lids(
     """The skin around each eye laid over its eyeball as the generic head's is.
 
     An eyeball keeps its size while the head around it is scaled along each axis and
-    bent by the adaptation, so its lids may pass into it (the white of the eye then
-    shows through them) or the skin hidden behind it in the opening come out in front.
-    Each skin vertex near an eye that lies outside the generic eyeball (its lids, and
-    the corners beyond it) is kept at least as far outside the adapted one, up to the
-    lid's thickness; each that lies behind it, at least as far behind, up to the
-    opening's depth. The corrections are radial from the eyeball's centre, spread
-    over the skin around them so that no crease shows, and fade out within
-    :data:`DRAPE_REACH_MM` of the eyeball; the control nodes (each a skin vertex)
-    move with their vertices. Unchanged where nothing is wrong.
+    bent by the adaptation, so its lids may pass into it: the white of the eye then
+    shows through them. Each lid vertex (outside the generic eyeball, and outside the
+    eye's opening and its margins) is kept at least as far outside the adapted eyeball
+    as it was outside the generic one, up to the lid's thickness. The corrections are
+    outward and radial from the eyeball's centre, spread over the skin around them so
+    that no crease shows (never pushing out the skin of the opening, which lies behind
+    the eyeball), and taper off to nothing :data:`DRAPE_REACH_MM` beyond the generic
+    eyeball; each control node (a skin vertex) moves to exactly where its vertex does.
+    Unchanged where nothing is wrong.
     """
     from ._mesh import fit_sphere  # noqa: PLC0415
     from .head.shape import LID_MARGIN, LID_THICKNESS, fissure  # noqa: PLC0415

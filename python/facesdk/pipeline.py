@@ -51,8 +51,8 @@ __all__ = [
     "write_picture",
 ]
 
-#: The stages :func:`build` reports to its ``progress`` callback, in order (``texture``
-#: only when the marks name photos, ``previews`` only when asked for).
+#: The stages :func:`build` reports to its ``progress`` callback, in order (``eyelids``
+#: and ``texture`` only when the marks name photos, ``previews`` only when asked for).
 BUILD_STAGES = (
     "reconstruct",
     "adapt",
