@@ -137,28 +137,23 @@ def with_eyelids(model: Any, closures: dict[str, tuple[float, float]]) -> Any:
     by those fractions of its opening (positive: closing), the skin and the control
     mesh together; the landmarks stay, the attachment is made anew and any expressions
     are dropped (evaluate them again on the result)."""
+    if not any(c for pair in closures.values() for c in pair):
+        return model
+    return _reattached(_moved(model, closures, _context(model)))
+
+
+def _moved(model: Any, closures: dict[str, tuple[float, float]], ctx: Any) -> Any:
+    """The model (``ctx`` its expressions' context) with each eye's lids moved by its
+    (upper, lower) fractions in its skin and control nodes (attachment kept)."""
     from .expressions.library import Lid  # noqa: PLC0415
 
-    moves = [
-        Lid(side, which, float(c))
-        for side, pair in closures.items()
-        for which, c in zip(("upper", "lower"), pair, strict=True)
-        if c
-    ]
-    if not moves:
-        return model
-    moved = _moved(model, moves)
-    return _reattached(moved)
-
-
-def _moved(model: Any, moves: list[Any]) -> Any:
-    """The model with the lid moves in its skin and control nodes (attachment kept)."""
-    ctx = _context(model)
     skin = np.array(model.geometry.vertices, np.float64)
     skin.flags.writeable = False
     d_skin = np.zeros_like(skin)
-    for lid in moves:
-        d_skin += ctx._lid_field(lid, skin, False)
+    for side, pair in closures.items():
+        for which, c in zip(("upper", "lower"), pair, strict=True):
+            if c:
+                d_skin += ctx._lid_field(Lid(side, which, float(c)), skin, False)
     moved = (skin + d_skin).astype(np.float32)
     # Every control node is a skin vertex: it moves to exactly where its vertex does
     # (the attachment then finds it there, as on the adapted head).
@@ -187,6 +182,7 @@ def _reattached(model: Any) -> Any:
     """The model with its 14 landmarks' skin put back where they were (a smooth field,
     as the adaptation moves them), its normals and its attachment made anew."""
     from .adapt import _spline_adaptation  # noqa: PLC0415
+    from .expressions.evaluate import _skin_welds  # noqa: PLC0415
     from .head.mesh import vertex_normals  # noqa: PLC0415
     from .landmarks import LANDMARKS  # noqa: PLC0415
     from .rig import attach  # noqa: PLC0415
@@ -203,16 +199,9 @@ def _reattached(model: Any) -> Any:
     # Each control node is where its skin vertex is, exactly, as the attachment expects.
     geometry = moved.astype(np.float32)
     control = geometry[_control_on_skin(model)].astype(np.float64)
-    faces = np.asarray(model.geometry.faces)
-    slit = np.stack(
-        [
-            np.asarray(model.parts.get("mouth_upper", []), np.int64),
-            np.asarray(model.parts.get("mouth_lower", []), np.int64),
-        ],
-        axis=-1,
-    )
-    welds = np.concatenate([np.asarray(model.seam, np.int64).reshape(-1, 2), slit])
-    normals = vertex_normals(geometry, faces, welds)
+    # The UV seam and the mouth's cut share normals, as on the adapted head.
+    welds, _ = _skin_welds(model)
+    normals = vertex_normals(geometry, np.asarray(model.geometry.faces), welds)
     sides = model.attach_sides
     att = attach(
         geometry.astype(np.float32),
@@ -349,9 +338,13 @@ class EyeMeasure(NamedTuple):
 def measure_eyelids(model: Any, camera: Any, photo: NDArray[np.uint8]) -> dict[str, EyeMeasure]:
     """Where each eye's (``right``, ``left``) lid margins are in ``photo`` (RGB, the
     size of ``camera``'s image), against the model's."""
+    return _measure(_context(model), camera, photo)
+
+
+def _measure(ctx: Any, camera: Any, photo: NDArray[np.uint8]) -> dict[str, EyeMeasure]:
+    """:func:`measure_eyelids` of the model ``ctx`` is the expressions' context of."""
     from .render import project  # noqa: PLC0415
 
-    ctx = _context(model)
     out: dict[str, EyeMeasure] = {}
     for side in ("right", "left"):
         top, bottom, _ = _margins(ctx, side)
@@ -446,7 +439,9 @@ def fit_eyelids(
     notes = {side: "" for side in ("right", "left")}
     current = model
     for k in range(passes):
-        found = measure_eyelids(current, camera, photo)
+        if k:
+            ctx = _context(current)
+        found = _measure(ctx, camera, photo)
         moves: dict[str, tuple[float, float]] = {}
         for side, (up, low, cols, why) in found.items():
             if cols == 0:
@@ -474,15 +469,7 @@ def fit_eyelids(
                 moves[side] = (d_up, d_low)
         if not moves:
             break
-        from .expressions.library import Lid  # noqa: PLC0415
-
-        lids = [
-            Lid(side, which, c)
-            for side, pair in moves.items()
-            for which, c in zip(("upper", "lower"), pair, strict=True)
-            if c
-        ]
-        current = _moved(current, lids)
+        current = _moved(current, moves, ctx)
     if current is not model:
         current = _reattached(current)
     ctx = _context(current)
