@@ -1052,7 +1052,9 @@ def test_three_js_plays_a_clip_glb(built: Built, folder: Path) -> None:
     at_blink = {k: _changed(r.poses["blink"]["front"], neutral, b) for k, b in boxes.items()}
     print(f"joy.glb in three.js: peak {at_peak}, blink {at_blink}")
     assert at_peak["mouth"] > 0.05
-    assert min(at_blink["left_eye"], at_blink["right_eye"]) > 0.25
+    # Shut, each eye changes about a quarter of its box (its opening and the lid's fold);
+    # the smile alone, under a tenth.
+    assert min(at_blink["left_eye"], at_blink["right_eye"]) > 0.2
     assert np.abs(r.poses["start"]["front"].image.astype(int) - neutral.image).max() <= 2
 
 

@@ -396,7 +396,8 @@ def test_the_outlines_shape_the_head(
 
 def test_the_scans_shut_eyes_are_seen_shut(job: Job) -> None:
     """The scan's eyes are closed: the lid fit finds no opening in its front photo,
-    says the eyes look shut, and keeps the lids as they are."""
+    says the eyes look shut, and keeps the lids as they are; the iris fit finds no
+    iris and keeps the irises."""
     front = next(v for v in job.rec.views if v.view == "front")
     plain = job.points_only
     fitted = facesdk.fit_eyelids(plain, front, job.subject.photos["front"])
@@ -405,3 +406,10 @@ def test_the_scans_shut_eyes_are_seen_shut(job: Job) -> None:
     print("\n" + "\n".join(lines))
     assert all(e.columns == 0 and "looks shut" in e.note for e in fitted.eyelids.eyes), lines
     assert np.array_equal(fitted.geometry.vertices, plain.geometry.vertices)
+    # Nor are their irises seen: they keep theirs.
+    irises = facesdk.fit_irises(plain, front, job.subject.photos["front"])
+    assert irises.irises is not None
+    print("\n".join(irises.irises.lines()))
+    assert all(m.rays == 0 for m in irises.irises.measured.values())
+    for name, mesh in plain.eyes.items():
+        assert np.array_equal(irises.eyes[name].vertices, mesh.vertices), name

@@ -46,6 +46,7 @@ if TYPE_CHECKING:
         write_glb,
     )
     from .eyelids import fit_eyelids
+    from .irises import fit_irises
     from .landmarks import LANDMARKS, VIEWS
     from .marks import (
         Subject,
@@ -112,6 +113,7 @@ __all__ = [
     "deform",
     "errors",
     "fit_eyelids",
+    "fit_irises",
     "glb_bytes",
     "global_adaptation",
     "import_csv",
@@ -182,6 +184,7 @@ _HOME = {
     ),
     "FaceModel": "model",
     "fit_eyelids": "eyelids",
+    "fit_irises": "irises",
     "load_model": "animated",
     **dict.fromkeys(("PhotoInfo", "load_photo", "read_photo_info"), "photos"),
     **dict.fromkeys(

@@ -325,6 +325,7 @@ def _cmd_demo(args: argparse.Namespace) -> int:
     _print_build(result.build, result.marks_path)
     _print_outlines(result.build.model)
     _print_eyelids(result.build.model)
+    _print_irises(result.build.model)
     print(f"  {result.out_dir / 'overlays'}: {len(result.overlays)} overlay pictures")
     print(f"  3-D error against the known head: {result.error_mm:.2f} mm RMS over 14 points")
     if result.likeness is not None:
@@ -360,6 +361,14 @@ def _print_eyelids(model: Any) -> None:
         print(f"  eyelids: {line}")
 
 
+def _print_irises(model: Any) -> None:
+    fit = getattr(model, "irises", None)
+    if fit is None:
+        return
+    for line in fit.lines():
+        print(f"  irises: {line}")
+
+
 def _cmd_build(args: argparse.Namespace) -> int:
     from .pipeline import build
 
@@ -382,6 +391,7 @@ def _cmd_build(args: argparse.Namespace) -> int:
             glb_texture_size=args.glb_texture_size,
             outlines=not args.no_outlines,
             eyelids=not args.no_eyelids,
+            irises=not args.no_irises,
         )
     finally:
         if progress is not None:
@@ -390,6 +400,7 @@ def _cmd_build(args: argparse.Namespace) -> int:
     _print_build(result, args.marks)
     _print_outlines(result.model)
     _print_eyelids(result.model)
+    _print_irises(result.model)
     if args.overlay is not None:
         from .marks import load_marks
         from .overlay import write_outline_overlays, write_overlays
@@ -842,6 +853,11 @@ def build_parser() -> argparse.ArgumentParser:
         "--no-eyelids",
         action="store_true",
         help="keep the generic head's eye openings, not fitted to the front photo",
+    )
+    b.add_argument(
+        "--no-irises",
+        action="store_true",
+        help="keep the generic head's irises (12 mm across), not measured in the front photo",
     )
     b.add_argument(
         "--overlay",

@@ -228,15 +228,17 @@ def _reattached(model: Any) -> Any:
 # ------------------------------------------------------------------------ measuring
 
 
-def _margins(ctx: Any, side: str) -> tuple[Array, Array, Array]:
-    """Points (model units) on the upper and lower margins of one eye, at
-    :data:`COLUMNS` azimuths across the middle of the opening, and the opening there
-    (degrees)."""
+def _margins(
+    ctx: Any, side: str, *, span: tuple[float, float] = SPAN, columns: int = COLUMNS
+) -> tuple[Array, Array, Array]:
+    """Points (model units) on the upper and lower margins of one eye, at ``columns``
+    azimuths across the ``span`` of the opening (0 at one corner, 1 at the other), and
+    the opening there (degrees)."""
     prof = ctx.lid_profile(side)
     frame = ctx.frame
     first = max(prof.upper[0][0], prof.lower[0][0])
     last = min(prof.upper[0][-1], prof.lower[0][-1])
-    az = first + (last - first) * np.linspace(SPAN[0], SPAN[1], COLUMNS)
+    az = first + (last - first) * np.linspace(span[0], span[1], columns)
     up, low, _ = prof.at(az)
 
     def points(el: Array) -> Array:
@@ -403,12 +405,9 @@ def _measure(ctx: Any, camera: Any, photo: NDArray[np.uint8]) -> dict[str, EyeMe
     return out
 
 
-def fit_eyelids(
-    model: Any, camera: Any, photo: NDArray[np.uint8], *, view: str = "front", passes: int = 2
-) -> Any:
-    """``model`` with its lids where ``photo`` (the front photo, RGB, as ``camera``
-    took it) shows them (see the module's description); the report is the result's
-    ``eyelids`` (:class:`EyelidFit`)."""
+def _photo_camera(camera: Any, photo: Any, view: str) -> tuple[Any, NDArray[np.uint8]]:
+    """``camera`` checked and scaled to ``photo``'s size (the photo may be a uniform
+    scale of its image), and the photo checked as RGB(A) uint8."""
     from .render import Camera, check_camera  # noqa: PLC0415
 
     cam = check_camera(camera, AdaptationError, what=f"{view} camera")
@@ -425,13 +424,23 @@ def fit_eyelids(
             f"{view} photo: {w}x{h} is not the camera's image ({cam.width}x{cam.height}) "
             "or a uniform scale of it"
         )
-    camera = Camera(
+    scaled = Camera(
         np.asarray(camera.rotation, np.float64),
         np.asarray(camera.translation, np.float64),
         cam.focal_px * scale,
         w,
         h,
     )
+    return scaled, photo
+
+
+def fit_eyelids(
+    model: Any, camera: Any, photo: NDArray[np.uint8], *, view: str = "front", passes: int = 2
+) -> Any:
+    """``model`` with its lids where ``photo`` (the front photo, RGB, as ``camera``
+    took it) shows them (see the module's description); the report is the result's
+    ``eyelids`` (:class:`EyelidFit`)."""
+    camera, photo = _photo_camera(camera, photo, view)
     ctx = _context(model)
     before = {side: _opening_mm(ctx, side) for side in ("right", "left")}
     total = {side: [0.0, 0.0] for side in ("right", "left")}

@@ -63,6 +63,9 @@ class FaceModel:
     eyelids : facesdk.eyelids.EyelidFit or None
         How the lids were fitted to the front photo (:func:`facesdk.fit_eyelids`): how
         far each lid moved and the openings before and after.
+    irises : facesdk.irises.IrisFit or None
+        How the irises were fitted to the front photo (:func:`facesdk.fit_irises`):
+        what each eye measured and the irises' size before and after.
     """
 
     geometry: SurfaceMesh
@@ -83,6 +86,7 @@ class FaceModel:
     attach_sides: tuple[NDArray[np.uint8], NDArray[np.uint8]] | None = None
     outlines: Any = None
     eyelids: Any = None
+    irises: Any = None
 
     def with_expressions(self, names: Any = None, *, library: Library | None = None) -> FaceModel:
         """This model with its expressions evaluated as morph targets: ``names`` (shapes

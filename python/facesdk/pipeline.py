@@ -28,6 +28,7 @@ from .animated import model_glb, still_glb
 from .errors import ExportError, ReconstructionError, RenderError
 from .eyelids import fit_eyelids
 from .head import SurfaceMesh
+from .irises import fit_irises
 from .marks import Subject, check_ipd_mm, load_marks
 from .model import FaceModel
 from .photos import PhotoFiles, load_photo
@@ -51,12 +52,14 @@ __all__ = [
     "write_picture",
 ]
 
-#: The stages :func:`build` reports to its ``progress`` callback, in order (``eyelids``
-#: and ``texture`` only when the marks name photos, ``previews`` only when asked for).
+#: The stages :func:`build` reports to its ``progress`` callback, in order (``eyelids``,
+#: ``irises`` and ``texture`` only when the marks name photos, ``previews`` only when
+#: asked for).
 BUILD_STAGES = (
     "reconstruct",
     "adapt",
     "eyelids",
+    "irises",
     "texture",
     "expressions",
     "previews",
@@ -242,6 +245,7 @@ def build(
     glb_texture_size: int = 1024,
     outlines: bool = True,
     eyelids: bool = True,
+    irises: bool = True,
 ) -> BuildResult:
     """Reconstruct, adapt and texture a face from a marks file and its photos, and give
     it its expressions.
@@ -278,6 +282,10 @@ def build(
         Fit each eye's lids to the front photo (:func:`facesdk.fit_eyelids`): the
         generic head's eyes stand wider open than most people's. The report is
         ``result.model.eyelids``.
+    irises
+        Measure the irises in the front photo and give the model's eyes irises of that
+        size (:func:`facesdk.fit_irises`; the generic head's are 12 mm across). The
+        report is ``result.model.irises``.
 
     Raises
     ------
@@ -312,6 +320,12 @@ def build(
         front = next((v for v in rec.views if v.view == "front"), None)
         if front is not None and "front" in photos:
             model = fit_eyelids(model, front, photos["front"])
+        release_free_memory()
+    if photos and irises:
+        stage("irises")
+        front = next((v for v in rec.views if v.view == "front"), None)
+        if front is not None and "front" in photos:
+            model = fit_irises(model, front, photos["front"])
         release_free_memory()
     texture_png = None
     if photos:

@@ -25,6 +25,7 @@ from ._io import encode_image, write_bytes_atomic, write_json_atomic
 from .adapt import adapt
 from .eyelids import with_eyelids
 from .head import generic_head
+from .irises import iris_radius_mm, with_irises
 from .model import FaceModel
 from .pipeline import LoadedFace
 from .render import Camera, SkinTexture, render
@@ -74,6 +75,9 @@ class PhotographedSubject:
         How far each eye's (``right``, ``left``) upper and lower lids stand closer to
         the other than the generic head's, as fractions of its opening (see
         :func:`facesdk.eyelids.with_eyelids`).
+    iris_mm : float or None
+        The true radius (mm) of both irises, as seen from in front (see
+        :func:`facesdk.irises.with_irises`).
     """
 
     subject: SyntheticSubject
@@ -84,6 +88,7 @@ class PhotographedSubject:
     exposure: dict[str, NDArray[np.float64]]
     lit: bool = True
     eyelids: dict[str, tuple[float, float]] | None = None
+    iris_mm: float | None = None
 
     def photographed(
         self, camera: Camera, *, size: tuple[int, int] | None = None, exposure: str = "front"
@@ -239,6 +244,7 @@ def photographed_subject(
     distance_m: tuple[float, float] = (0.3, 0.55),
     lit: bool = True,
     eyelids: bool = True,
+    irises: bool = True,
 ) -> PhotographedSubject:
     """A synthetic person and their five photos (RGB), reproducible from ``seed``.
 
@@ -249,7 +255,9 @@ def photographed_subject(
     each photo's exposure gain (and a third of it for each channel's white balance).
     With ``eyelids`` the person's eyes are less open than the generic head's, as most
     people's are (openings of about 8-12 mm at the pupil, against its 13), each a
-    little differently; without, they are the generic head's.
+    little differently; without, they are the generic head's. With ``irises`` the
+    person's irises are their own size (10.6-13.0 mm across, as adults' are), the
+    same in both eyes; without, the generic head's 12 mm.
     """
     subject = synthetic_subject(
         seed, noise_px=noise_px, image_size=image_size, distance_m=distance_m
@@ -269,6 +277,11 @@ def photographed_subject(
             for side in ("right", "left")
         }
         truth = with_eyelids(truth, lids)
+    if irises:
+        # A stream of its own too.
+        radius = float(np.random.default_rng([seed, 12]).uniform(5.3, 6.5))
+        truth = with_irises(truth, {"right": radius, "left": radius})
+    iris_mm = iris_radius_mm(truth, "right")
     skin, iris = procedural_skin(rng, size=texture_size)
     texture = linear_to_srgb8(skin)
     # The true head as the photos show it: skin with the true texture, eyes with the
@@ -290,7 +303,7 @@ def photographed_subject(
         photos[cam.view] = linear_to_srgb8(lin)
     model = truth
     return PhotographedSubject(
-        subject, model, texture, iris.astype(np.float64), photos, exposure, lit, lids
+        subject, model, texture, iris.astype(np.float64), photos, exposure, lit, lids, iris_mm
     )
 
 

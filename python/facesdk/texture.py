@@ -52,7 +52,7 @@ from ._colour import linear_to_srgb8, srgb8_to_linear
 from ._io import encode_image
 from ._memory import release_free_memory
 from ._mesh import fit_sphere, join
-from .errors import TextureError
+from .errors import AdaptationError, TextureError
 from .head import REGIONS
 from .render import Camera, CameraLike, check_camera, project, render_mesh
 
@@ -503,18 +503,23 @@ def _gains(
 
 
 def _iris_colour(
-    photo: NDArray[np.uint8], view: CameraLike, pupils: Sequence[NDArray[Any]]
+    photo: NDArray[np.uint8],
+    view: CameraLike,
+    pupils: Sequence[NDArray[Any]],
+    radii_m: Sequence[float] | None = None,
 ) -> NDArray[np.float64] | None:
-    """Median linear colour of the iris ring around each pupil in ``photo``."""
+    """Median linear colour of the iris ring around each pupil in ``photo`` (the
+    irises' radii ``radii_m``, default :data:`IRIS_RADIUS_M`)."""
     h, w = photo.shape[:2]
     scale = w / view.width
     samples = []
     uv, depth = project(np.asarray(pupils, np.float64), view)
-    for centre_px, z in zip(uv, depth, strict=True):
+    radii = [IRIS_RADIUS_M] * len(uv) if radii_m is None else list(radii_m)
+    for centre_px, z, radius_m in zip(uv, depth, radii, strict=True):
         if z <= 0:
             continue
         centre = centre_px * scale
-        radius = view.focal_px * scale * IRIS_RADIUS_M / z
+        radius = view.focal_px * scale * radius_m / z
         if radius < 2:
             continue
         yy, xx = np.mgrid[
@@ -534,6 +539,17 @@ def _iris_colour(
     keep = grey <= np.quantile(grey, 0.9)
     colour: NDArray[np.float64] = np.median(pixels[keep], axis=0).astype(np.float64)
     return colour
+
+
+def _iris_radii_m(model: Any) -> list[float] | None:
+    """The radii (metres) of the model's irises, right and left; None when its eyes are
+    not eyeballs with irises."""
+    from .irises import iris_radius_mm  # noqa: PLC0415
+
+    try:
+        return [iris_radius_mm(model, side) * 1e-3 for side in ("right", "left")]
+    except AdaptationError:
+        return None
 
 
 def check_texture_size(size: object) -> None:
@@ -804,7 +820,7 @@ def build_texture(
     for name, view in named:
         photo = _checked_photo(name, view, photos[name])
         if name == "front":
-            iris = _iris_colour(photo, view, pupils)
+            iris = _iris_colour(photo, view, pupils, _iris_radii_m(model))
         h, w = photo.shape[:2]
         part, origin = _crop(photo, view, skin)
         del photo

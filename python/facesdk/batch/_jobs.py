@@ -29,6 +29,7 @@ _BUILD_KEYS = {
     "detail",
     "outlines",
     "eyelids",
+    "irises",
     "previews",
     "refine",
     "force",
@@ -132,6 +133,7 @@ def _build_section(raw: object, where: str, base: Path | None) -> dict[str, Any]
     for key, default in (
         ("outlines", True),
         ("eyelids", True),
+        ("irises", True),
         ("previews", False),
         ("refine", True),
         ("force", False),

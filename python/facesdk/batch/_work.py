@@ -268,6 +268,7 @@ def _build(job: Job, stages: dict[str, float]) -> dict[str, bytes]:
             detail=spec["detail"],
             outlines=spec["outlines"],
             eyelids=spec["eyelids"],
+            irises=spec["irises"],
             previews=spec["previews"],
             refine=spec["refine"],
             force=spec["force"],
