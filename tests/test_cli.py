@@ -302,6 +302,8 @@ def test_build_without_photos_and_with_some(tmp_path: Path, marks_doc: dict[str,
     # The lids are fitted to the front photo, each eye reported; or kept, on request.
     fitted = [line for line in out.stdout.splitlines() if "eyelids:" in line]
     assert len(fitted) == 2 and "upper lid" in fitted[0] and "of 25 columns" in fitted[0]
+    # The face is fitted to where the photos agree.
+    assert "surface: " in out.stdout and "face points measured" in out.stdout
     # So are the irises: each eye's measure, and both irises' size.
     irises = [line for line in out.stdout.splitlines() if "irises:" in line]
     assert len(irises) == 3 and "mm across" in irises[0], irises
@@ -315,10 +317,12 @@ def test_build_without_photos_and_with_some(tmp_path: Path, marks_doc: dict[str,
         "64",
         "--no-eyelids",
         "--no-irises",
+        "--no-surface",
         "--no-expressions",
     )
     assert kept.returncode == 0, kept.stderr
     assert "eyelids:" not in kept.stdout and "irises:" not in kept.stdout
+    assert "surface:" not in kept.stdout
     texture = cv2.imread(str(tmp_path / "some" / "texture.png"))
     assert texture.shape == (256, 256, 3)
     # A photo whose size disagrees with its marks is refused before anything is written.

@@ -54,6 +54,7 @@ class Job:
     front_only: facesdk.FaceModel  # textured from the front photo alone
     paper: facesdk.FaceModel  # the paper's blend alone: no gains, one band, one ring
     points_only: facesdk.FaceModel  # shaped by the 14 points alone, not the outlines
+    outlines_only: facesdk.FaceModel  # and the outlines, not where the photos agree
     # rec frame = s R (scan frame) + t
     s: float
     rot: NDArray[np.float64]
@@ -92,6 +93,7 @@ def job(subject: ScanSubject) -> Job:
         model.with_texture(alone),
         model.with_texture(paper),
         facesdk.adapt(rec),
+        facesdk.adapt(rec, photos=photos, stereo=False),
         s,
         rot,
         t,
@@ -362,7 +364,8 @@ def test_the_outlines_shape_the_head(
 ) -> None:
     """The model against the scan (facesdk.likeness): the face surface, the skull above
     the brows, and the outline of the head above the neck, shaped by the 14 points
-    alone and with the photos' outlines (what facesdk build does)."""
+    alone and with the photos (their outlines, then where they agree: what facesdk
+    build does)."""
     from facesdk.likeness import likeness
 
     sub = job.subject
@@ -379,8 +382,13 @@ def test_the_outlines_shape_the_head(
         return (m.face_mm, m.face_p90_mm, m.skull_mm, m.skull_p90_mm, m.outline_iou)
 
     before = measure(job.points_only)
+    outlined = measure(job.outlines_only)
     after = measure(job.model)
-    for label, m in (("14 points alone", before), ("with the outlines", after)):
+    for label, m in (
+        ("14 points alone", before),
+        ("with the outlines", outlined),
+        ("and where the photos agree", after),
+    ):
         print(
             f"\n{label}: face surface {m[0]:.2f} mm median ({m[1]:.2f} at the 90th "
             f"percentile), skull above the brows {m[2]:.2f} mm ({m[3]:.2f}), head outline "
@@ -389,7 +397,9 @@ def test_the_outlines_shape_the_head(
     for v in job.model.outlines.views:
         print(f"  {v.view}: {v.source}, IoU with its mask {v.iou_before:.3f} -> {v.iou_after:.3f}")
     assert job.model.outlines.notes == []
-    assert after[0] < before[0] - 0.5 and after[0] < 2.0
+    # The goal is 1.5 mm: the outlines make it 1.7, where the photos agree 0.4.
+    assert outlined[0] < before[0] - 0.5 and outlined[0] < 2.0
+    assert after[0] < 1.0 and after[1] < 0.6 * outlined[1]
     assert after[2] < 4.0 and after[3] < 0.6 * before[3]
     assert after[4] > 0.95 > before[4]
 

@@ -29,6 +29,7 @@ from ._arrays import check_int, check_number, numbers, points, triangles, vector
 from .errors import AdaptationError
 from .head import SurfaceMesh, generic_head
 from .head.mesh import MM, vertex_normals
+from .head.shape import EYE_RADIUS
 from .landmarks import LANDMARK_INDEX, LANDMARKS
 from .model import FaceModel
 from .rig import Attachment, attach, deform
@@ -309,6 +310,8 @@ def adapt(
     detail: str = "default",
     photos: Mapping[str, NDArray[np.uint8]] | None = None,
     masks: Mapping[str, NDArray[Any]] | None = None,
+    outlines: bool = True,
+    stereo: bool = True,
 ) -> FaceModel:
     """The generic head adapted to a person's reconstructed feature points (§2.2–2.4).
 
@@ -338,6 +341,11 @@ def adapt(
         (:mod:`facesdk.silhouette`), the 14 landmarks held; ``reconstruction`` must
         then be a :class:`~facesdk.Reconstruction` (its cameras). The report is the
         model's ``outlines``.
+    outlines, stereo
+        With photos: fit the outlines (above), and then the face's surface to where
+        the photos agree (:mod:`facesdk.stereo`; photos of at most
+        :data:`facesdk.stereo.WORK_SIDE` pixels suffice), the landmarks held. The
+        report is the model's ``surface``.
 
     Returns
     -------
@@ -381,10 +389,15 @@ def adapt(
         weights,
         targets,
     )
-    outlines = None
-    if photos or masks:
-        geometry, moved_others, outlines = _fit_outlines(
+    outlines_fit = None
+    if (photos or masks) and outlines:
+        geometry, moved_others, outlines_fit = _fit_outlines(
             reconstruction, head, geometry, moved_others, nodes, weights, targets, photos, masks
+        )
+    surface = None
+    if photos and stereo:
+        geometry, moved_others, surface = _fit_surface(
+            reconstruction, head, geometry, moved_others, nodes, weights, targets, photos
         )
     control = moved_others[0]
     mouth = {
@@ -450,7 +463,8 @@ def adapt(
         mouth=mouth,
         seam=head.seam,
         attach_sides=(head.node_sides, head.control_sides),
-        outlines=outlines,
+        outlines=outlines_fit,
+        surface=surface,
     )
 
 
@@ -567,6 +581,102 @@ def _control_vertices_on_skin(head: Any) -> NDArray[np.int64]:
 #: :func:`_control_vertices_on_skin` of each generic head loaded (there are at most a
 #: few: one per detail).
 _ON_SKIN: dict[int, tuple[Any, NDArray[np.int64]]] = {}
+
+
+#: The face the photos' agreement shapes (:mod:`facesdk.stereo`), in the head's frame
+#: from the landmarks (metres): in front of the ears by this much, and from this far
+#: below the lip centre to this far above the inner brows; not within this of an
+#: eyeball's centre (the lids and the opening), nor of the lips' meeting line.
+SURFACE_FRONT_M = 0.02
+SURFACE_BELOW_LIP_M, SURFACE_ABOVE_BROW_M = 0.035, 0.045
+SURFACE_EYE_M, SURFACE_MOUTH_M = 0.016, 0.003
+#: The field fades in over this beyond :data:`SURFACE_EYE_M` (the lids stay as the
+#: landmarks and outlines put them, for the lid fit).
+SURFACE_EYE_FADE_M = 0.008
+
+
+def _surface_candidates(head: Any, geometry: Array, targets: Array) -> NDArray[np.int64]:
+    """The skin vertices :mod:`facesdk.stereo` may measure: the face, without the lids,
+    the eye openings and the lips' meeting line."""
+    from .reconstruction import head_frame  # noqa: PLC0415
+
+    axes = head_frame(targets)
+    at = {n: targets[i] for i, n in enumerate(LANDMARKS)}
+    origin = 0.5 * (at["right_pupil"] + at["left_pupil"])
+    local = (geometry - origin) @ axes.T
+    ears = np.mean([(p - origin) @ axes[2] for n, p in at.items() if "_ear_" in n])
+    brow = (0.5 * (at["right_eyebrow_inner"] + at["left_eyebrow_inner"]) - origin) @ axes[1]
+    lip = (at["lip_center"] - origin) @ axes[1]
+    face = (
+        (local[:, 2] > ears + SURFACE_FRONT_M)
+        & (local[:, 1] < brow + SURFACE_ABOVE_BROW_M)
+        & (local[:, 1] > lip - SURFACE_BELOW_LIP_M)
+    )
+    for side in ("right", "left"):
+        centre = at[f"{side}_pupil"] - axes[2] * EYE_RADIUS * 1e-3
+        face &= np.linalg.norm(geometry - centre, axis=1) > SURFACE_EYE_M
+    slit = geometry[np.unique(np.asarray(head.slit, np.int64))]
+    if len(slit):
+        near = np.min(np.linalg.norm(geometry[:, None, :] - slit[None], axis=2), axis=1)
+        face &= near > SURFACE_MOUTH_M
+    out: NDArray[np.int64] = np.flatnonzero(face)
+    return out
+
+
+def _fit_surface(
+    reconstruction: Any,
+    head: Any,
+    geometry: Array,
+    others: list[Array],
+    nodes: NDArray[np.int64],
+    weights: Array,
+    targets: Array,
+    photos: Mapping[str, NDArray[np.uint8]],
+) -> tuple[Array, list[Array], Any]:
+    """The photo-consistency step of :func:`adapt`, then the landmarks put back exactly."""
+    from .stereo import fit_surface  # noqa: PLC0415
+
+    views = getattr(reconstruction, "views", None)
+    if views is None:
+        raise AdaptationError(
+            "reconstruction: fitting the face to the photos needs a Reconstruction (its "
+            "cameras), not an array of points"
+        )
+    faces = head.geometry.faces
+    welds = np.concatenate([head.seam, head.slit])
+    landmarks = np.einsum("lj,ljk->lk", weights, geometry[nodes])
+    fit = fit_surface(
+        [geometry, *others],
+        faces,
+        lambda v: vertex_normals(v, faces, welds),
+        _surface_candidates(head, geometry, targets),
+        landmarks,
+        views,
+        photos,
+        reach=_away_from_eyes(targets),
+    )
+    geometry, others = _spline_adaptation(fit.parts[0], fit.parts[1:], nodes, weights, targets)
+    return geometry, others, fit
+
+
+def _away_from_eyes(targets: Array) -> Callable[[Array], Array]:
+    """0 within :data:`SURFACE_EYE_M` of an eyeball's centre, rising smoothly to 1 over
+    :data:`SURFACE_EYE_FADE_M` beyond."""
+    from .reconstruction import head_frame  # noqa: PLC0415
+
+    axes = head_frame(targets)
+    centres = [
+        targets[LANDMARK_INDEX[f"{side}_pupil"]] - axes[2] * EYE_RADIUS * 1e-3
+        for side in ("right", "left")
+    ]
+
+    def reach(points: Array) -> Array:
+        d = np.min([np.linalg.norm(points - c, axis=1) for c in centres], axis=0)
+        t = np.clip((d - SURFACE_EYE_M) / SURFACE_EYE_FADE_M, 0.0, 1.0)
+        out: Array = t * t * (3.0 - 2.0 * t)
+        return out
+
+    return reach
 
 
 def _fit_outlines(

@@ -324,6 +324,7 @@ def _cmd_demo(args: argparse.Namespace) -> int:
     print(f"  {result.marks_path}")
     _print_build(result.build, result.marks_path)
     _print_outlines(result.build.model)
+    _print_surface(result.build.model)
     _print_eyelids(result.build.model)
     _print_irises(result.build.model)
     print(f"  {result.out_dir / 'overlays'}: {len(result.overlays)} overlay pictures")
@@ -351,6 +352,14 @@ def _print_outlines(model: Any) -> None:
     print("  outlines: " + ", ".join(parts))
     for note in fit.notes:
         print(f"  note: {note}")
+
+
+def _print_surface(model: Any) -> None:
+    fit = getattr(model, "surface", None)
+    if fit is None:
+        return
+    for line in fit.lines():
+        print(f"  surface: {line}")
 
 
 def _print_eyelids(model: Any) -> None:
@@ -390,6 +399,7 @@ def _cmd_build(args: argparse.Namespace) -> int:
             library=library,
             glb_texture_size=args.glb_texture_size,
             outlines=not args.no_outlines,
+            surface=not args.no_surface,
             eyelids=not args.no_eyelids,
             irises=not args.no_irises,
         )
@@ -399,6 +409,7 @@ def _cmd_build(args: argparse.Namespace) -> int:
     print(f"{args.marks}: face model written to {args.output}")
     _print_build(result, args.marks)
     _print_outlines(result.model)
+    _print_surface(result.model)
     _print_eyelids(result.model)
     _print_irises(result.model)
     if args.overlay is not None:
@@ -848,6 +859,12 @@ def build_parser() -> argparse.ArgumentParser:
         "--no-outlines",
         action="store_true",
         help="shape the head from the 14 points alone, not also from the photos' outlines",
+    )
+    b.add_argument(
+        "--no-surface",
+        action="store_true",
+        help="keep the face's surface as the points and outlines shape it, not fitted to "
+        "where the photos agree",
     )
     b.add_argument(
         "--no-eyelids",

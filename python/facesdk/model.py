@@ -60,6 +60,10 @@ class FaceModel:
     outlines : facesdk.silhouette.OutlineFit or None
         How the head was fitted to the photos' outlines (:func:`facesdk.adapt` with
         photos): the person's mask in each photo and the distances before and after.
+    surface : facesdk.stereo.SurfaceFit or None
+        How the face's surface was fitted to where the photos agree
+        (:func:`facesdk.adapt` with photos): the points measured and how far from the
+        model the photos put them, before and after.
     eyelids : facesdk.eyelids.EyelidFit or None
         How the lids were fitted to the front photo (:func:`facesdk.fit_eyelids`): how
         far each lid moved and the openings before and after.
@@ -85,6 +89,7 @@ class FaceModel:
     seam: NDArray[np.uint32] = field(default_factory=lambda: np.zeros((0, 2), np.uint32))
     attach_sides: tuple[NDArray[np.uint8], NDArray[np.uint8]] | None = None
     outlines: Any = None
+    surface: Any = None
     eyelids: Any = None
     irises: Any = None
 

@@ -175,14 +175,18 @@ def subject_masks(subject: Subject) -> dict[str, NDArray[np.uint8]]:
     return out
 
 
-def _outline_photos(photos: PhotoFiles, rec: Reconstruction) -> dict[str, NDArray[np.uint8]]:
-    """The photos at the size :func:`facesdk.silhouette.fit_outlines` works at, each
-    decoded and shrunk in turn (the silhouette step shrinks them to that size itself;
+def _outline_photos(
+    photos: PhotoFiles, rec: Reconstruction, *, surface: bool = True
+) -> dict[str, NDArray[np.uint8]]:
+    """The photos at the size the adaptation works at, each decoded and shrunk in turn
+    (:func:`facesdk.stereo.fit_surface`'s, or without it
+    :func:`facesdk.silhouette.fit_outlines`'s, which shrinks them further itself;
     shrunk here, the full photos are never held together)."""
-    from .silhouette import work_photo  # noqa: PLC0415
+    from . import silhouette, stereo  # noqa: PLC0415
 
+    shrink = stereo.work_photo if surface else silhouette.work_photo
     cameras = {view.view: view for view in rec.views}
-    return {name: work_photo(photos[name], cameras[name]) for name in photos if name in cameras}
+    return {name: shrink(photos[name], cameras[name]) for name in photos if name in cameras}
 
 
 def describe_solution(rec: Reconstruction) -> str:
@@ -244,6 +248,7 @@ def build(
     library: Library | None = None,
     glb_texture_size: int = 1024,
     outlines: bool = True,
+    surface: bool = True,
     eyelids: bool = True,
     irises: bool = True,
 ) -> BuildResult:
@@ -278,6 +283,10 @@ def build(
         the masks of ``images[].mask``, else GrabCut): the skull's height and length,
         the forehead, nose bridge, jaw line and chin beyond what the 14 points say.
         The report is ``result.model.outlines``.
+    surface
+        Fit the face's surface to where the photos agree (:mod:`facesdk.stereo`): how
+        full the cheeks are, how deep the eyes sit, beyond what the 14 points and the
+        outlines say. The report is ``result.model.surface``.
     eyelids
         Fit each eye's lids to the front photo (:func:`facesdk.fit_eyelids`): the
         generic head's eyes stand wider open than most people's. The report is
@@ -311,8 +320,15 @@ def build(
     # size the outlines are found at, and in the texture step, one at a time.
     photos = subject_photo_files(subject)
     masks = subject_masks(subject) if outlines else {}
-    outline_photos = _outline_photos(photos, rec) if outlines else None
-    model = adapt(rec, detail=detail, photos=outline_photos, masks=masks)
+    outline_photos = _outline_photos(photos, rec, surface=surface) if outlines or surface else None
+    model = adapt(
+        rec,
+        detail=detail,
+        photos=outline_photos,
+        masks=masks,
+        outlines=outlines,
+        stereo=surface,
+    )
     del outline_photos
     release_free_memory()
     if photos and eyelids:

@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import os
 from collections.abc import Iterable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -26,6 +26,7 @@ from .adapt import adapt
 from .eyelids import with_eyelids
 from .head import generic_head
 from .irises import iris_radius_mm, with_irises
+from .landmarks import LANDMARKS
 from .model import FaceModel
 from .pipeline import LoadedFace
 from .render import Camera, SkinTexture, render
@@ -245,6 +246,7 @@ def photographed_subject(
     lit: bool = True,
     eyelids: bool = True,
     irises: bool = True,
+    cheeks_mm: float = 0.0,
 ) -> PhotographedSubject:
     """A synthetic person and their five photos (RGB), reproducible from ``seed``.
 
@@ -257,7 +259,9 @@ def photographed_subject(
     people's are (openings of about 8-12 mm at the pupil, against its 13), each a
     little differently; without, they are the generic head's. With ``irises`` the
     person's irises are their own size (10.6-13.0 mm across, as adults' are), the
-    same in both eyes; without, the generic head's 12 mm.
+    same in both eyes; without, the generic head's 12 mm. ``cheeks_mm`` makes the
+    person's cheeks that much fuller than the generic head's (see :func:`fuller_cheeks`):
+    a shape the 14 points and the outlines do not show.
     """
     subject = synthetic_subject(
         seed, noise_px=noise_px, image_size=image_size, distance_m=distance_m
@@ -277,6 +281,8 @@ def photographed_subject(
             for side in ("right", "left")
         }
         truth = with_eyelids(truth, lids)
+    if cheeks_mm:
+        truth = fuller_cheeks(truth, cheeks_mm)
     if irises:
         # A stream of its own too.
         radius = float(np.random.default_rng([seed, 12]).uniform(5.3, 6.5))
@@ -305,6 +311,53 @@ def photographed_subject(
     return PhotographedSubject(
         subject, model, texture, iris.astype(np.float64), photos, exposure, lit, lids, iris_mm
     )
+
+
+#: Where :func:`fuller_cheeks` puts each cheek's bump (metres from the point between
+#: the pupils, across and down the face), and its width.
+CHEEK_AT_M, CHEEK_WIDTH_M = (0.042, -0.032), 0.014
+
+
+def cheek_centres(model: FaceModel) -> NDArray[np.float64]:
+    """The skin points (2, 3) at the middle of the right and the left cheek of
+    ``model``: where :func:`fuller_cheeks` raises them."""
+    from .reconstruction import head_frame  # noqa: PLC0415
+
+    points = np.array([model.landmarks[n] for n in LANDMARKS], np.float64)
+    axes = head_frame(points)
+    origin = 0.5 * (model.landmarks["right_pupil"] + model.landmarks["left_pupil"])
+    v = np.asarray(model.geometry.vertices, np.float64)
+    n = np.asarray(model.geometry.normals, np.float64)
+    local = (v - origin) @ axes.T
+    facing = n @ axes[2] > 0.3
+    out = []
+    for sign in (-1.0, 1.0):
+        x, y = sign * CHEEK_AT_M[0], CHEEK_AT_M[1]
+        d = np.hypot(local[:, 0] - x, local[:, 1] - y) + np.where(facing, 0.0, np.inf)
+        out.append(v[int(np.argmin(d))])
+    return np.array(out)
+
+
+def fuller_cheeks(model: FaceModel, mm: float) -> FaceModel:
+    """``model`` with each cheek raised by ``mm`` along the skin's normals at its middle
+    (:func:`cheek_centres`), fading as a Gaussian :data:`CHEEK_WIDTH_M` wide; the
+    landmarks stay where they are and the attachment is made anew."""
+    from .eyelids import _control_on_skin, _reattached  # noqa: PLC0415
+
+    v = np.asarray(model.geometry.vertices, np.float64)
+    n = np.asarray(model.geometry.normals, np.float64)
+    n = n / np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-12)
+    bump = np.zeros(len(v))
+    for c in cheek_centres(model):
+        d2 = np.sum((v - c) ** 2, axis=1)
+        bump += mm * 1e-3 * np.exp(-d2 / (2.0 * CHEEK_WIDTH_M**2))
+    moved = (v + bump[:, None] * n).astype(np.float32)
+    control = moved[_control_on_skin(model)]
+    geometry = replace(model.geometry, vertices=moved)
+    out: FaceModel = _reattached(
+        replace(model, geometry=geometry, control_vertices=control, morphs=None)
+    )
+    return out
 
 
 #: The room light fixed to the head the photos are taken in: above and in front, a

@@ -28,6 +28,7 @@ _BUILD_KEYS = {
     "glb_texture_size",
     "detail",
     "outlines",
+    "surface",
     "eyelids",
     "irises",
     "previews",
@@ -132,6 +133,7 @@ def _build_section(raw: object, where: str, base: Path | None) -> dict[str, Any]
     out["detail"] = detail
     for key, default in (
         ("outlines", True),
+        ("surface", True),
         ("eyelids", True),
         ("irises", True),
         ("previews", False),

@@ -267,6 +267,7 @@ def _build(job: Job, stages: dict[str, float]) -> dict[str, bytes]:
             glb_texture_size=spec["glb_texture_size"],
             detail=spec["detail"],
             outlines=spec["outlines"],
+            surface=spec["surface"],
             eyelids=spec["eyelids"],
             irises=spec["irises"],
             previews=spec["previews"],
