@@ -198,11 +198,11 @@ def _built(seed: int, **kwargs: Any) -> Built:
 
 @pytest.mark.parametrize("seed", [3, 6, 8, 11])
 def test_the_lids_fitted_to_the_front_photo_are_the_persons(seed: int) -> None:
-    """People whose eyes stand 3-29 % less open than the generic head's (the sample's
-    variation), built from their marks: fitted to the front photo, the model's eyes
-    show where the person's do. Measured: the eyes' pixels in the front photo overlap
-    the model's 0.72-0.82 (IoU) before and 0.92-0.96 after, as much as with the true
-    fractions themselves (0.94-0.97)."""
+    """People whose eyes stand 3-29 % less open than the generic head's, each lid
+    tilted by up to 0.1 of the opening (the sample's variation), built from their
+    marks: fitted to the front photo, the model's eyes show where the person's do.
+    Measured: the eyes' pixels in the front photo overlap the model's 0.71-0.82 (IoU)
+    before and 0.93-0.96 after (0.91-0.95 fitting each lid without its tilt)."""
     b = _built(seed)
     fitted = fit_eyelids(b.model, b.front, b.sample.photos["front"])
     report = fitted.eyelids
@@ -213,9 +213,11 @@ def test_the_lids_fitted_to_the_front_photo_are_the_persons(seed: int) -> None:
     assert after > 0.91 and after > before + 0.08, (before, after)
     assert b.sample.eyelids is not None
     for eye in report.eyes:
-        up, low = b.sample.eyelids[eye.side]
+        up, low, up_tilt, low_tilt = b.sample.eyelids[eye.side]
         assert eye.columns >= 20 and not eye.note, eye
         assert abs(eye.upper - up) < 0.07 and abs(eye.lower - low) < 0.05, (eye, up, low)
+        assert abs(eye.upper_tilt - up_tilt) < 0.045, (eye, up_tilt)
+        assert abs(eye.lower_tilt - low_tilt) < 0.045, (eye, low_tilt)
         assert eye.opening_mm[1] < eye.opening_mm[0]
     assert "upper lid" in report.lines()[0]
 
@@ -226,6 +228,7 @@ def test_a_person_with_the_generic_eyes_keeps_them() -> None:
     assert fitted.eyelids is not None
     for eye in fitted.eyelids.eyes:
         assert abs(eye.upper) < 0.04 and abs(eye.lower) < 0.04, eye
+        assert abs(eye.upper_tilt) < 0.04 and abs(eye.lower_tilt) < 0.04, eye
 
 
 def _fitted_to_lids(upper: float, lower: float) -> tuple[Built, facesdk.FaceModel]:

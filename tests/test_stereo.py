@@ -102,7 +102,7 @@ def test_photos_that_agree_on_nothing_move_nothing(cheeky: Any) -> None:
     noise = {k: rng.integers(0, 256, p.shape, dtype=np.uint8) for k, p in photos.items()}
     plain = facesdk.adapt(rec, photos=noise, outlines=False, stereo=False)
     fitted = facesdk.adapt(rec, photos=noise, outlines=False)
-    assert fitted.surface is not None
+    assert fitted.surface is not None and "too few" in fitted.surface.lines()[0]
     moved = np.linalg.norm(fitted.geometry.vertices - plain.geometry.vertices, axis=1)
     assert float(moved.max()) < 2e-4, moved.max()
     one = facesdk.adapt(rec, photos={"front": photos["front"]}, outlines=False)

@@ -623,6 +623,16 @@ def _surface_candidates(head: Any, geometry: Array, targets: Array) -> NDArray[n
     return out
 
 
+def _cameras(reconstruction: Any, doing: str) -> Any:
+    """The reconstruction's cameras (its views), which ``doing`` needs."""
+    views = getattr(reconstruction, "views", None)
+    if views is None:
+        raise AdaptationError(
+            f"reconstruction: {doing} needs a Reconstruction (its cameras), not an array of points"
+        )
+    return views
+
+
 def _fit_surface(
     reconstruction: Any,
     head: Any,
@@ -636,12 +646,7 @@ def _fit_surface(
     """The photo-consistency step of :func:`adapt`, then the landmarks put back exactly."""
     from .stereo import fit_surface  # noqa: PLC0415
 
-    views = getattr(reconstruction, "views", None)
-    if views is None:
-        raise AdaptationError(
-            "reconstruction: fitting the face to the photos needs a Reconstruction (its "
-            "cameras), not an array of points"
-        )
+    views = _cameras(reconstruction, "fitting the face to the photos")
     faces = head.geometry.faces
     welds = np.concatenate([head.seam, head.slit])
     landmarks = np.einsum("lj,ljk->lk", weights, geometry[nodes])
@@ -694,12 +699,7 @@ def _fit_outlines(
     from .reconstruction import head_frame  # noqa: PLC0415
     from .silhouette import chin_height_of, fit_outlines  # noqa: PLC0415
 
-    views = getattr(reconstruction, "views", None)
-    if views is None:
-        raise AdaptationError(
-            "reconstruction: fitting the outlines needs a Reconstruction (its cameras), "
-            "not an array of points"
-        )
+    views = _cameras(reconstruction, "fitting the outlines")
     axes = head_frame(targets)
     landmarks = np.einsum("lj,ljk->lk", weights, geometry[nodes])
     fit = fit_outlines(

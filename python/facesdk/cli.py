@@ -324,9 +324,7 @@ def _cmd_demo(args: argparse.Namespace) -> int:
     print(f"  {result.marks_path}")
     _print_build(result.build, result.marks_path)
     _print_outlines(result.build.model)
-    _print_surface(result.build.model)
-    _print_eyelids(result.build.model)
-    _print_irises(result.build.model)
+    _print_fits(result.build.model)
     print(f"  {result.out_dir / 'overlays'}: {len(result.overlays)} overlay pictures")
     print(f"  3-D error against the known head: {result.error_mm:.2f} mm RMS over 14 points")
     if result.likeness is not None:
@@ -354,28 +352,15 @@ def _print_outlines(model: Any) -> None:
         print(f"  note: {note}")
 
 
-def _print_surface(model: Any) -> None:
-    fit = getattr(model, "surface", None)
-    if fit is None:
-        return
-    for line in fit.lines():
-        print(f"  surface: {line}")
-
-
-def _print_eyelids(model: Any) -> None:
-    fit = getattr(model, "eyelids", None)
-    if fit is None:
-        return
-    for line in fit.lines():
-        print(f"  eyelids: {line}")
-
-
-def _print_irises(model: Any) -> None:
-    fit = getattr(model, "irises", None)
-    if fit is None:
-        return
-    for line in fit.lines():
-        print(f"  irises: {line}")
+def _print_fits(model: Any) -> None:
+    """The reports of the fits to the photos beyond the outlines: the face's surface,
+    the lids and the irises (a line each, and one per eye)."""
+    for attr in ("surface", "eyelids", "irises"):
+        fit = getattr(model, attr, None)
+        if fit is None:
+            continue
+        for line in fit.lines():
+            print(f"  {attr}: {line}")
 
 
 def _cmd_build(args: argparse.Namespace) -> int:
@@ -409,9 +394,7 @@ def _cmd_build(args: argparse.Namespace) -> int:
     print(f"{args.marks}: face model written to {args.output}")
     _print_build(result, args.marks)
     _print_outlines(result.model)
-    _print_surface(result.model)
-    _print_eyelids(result.model)
-    _print_irises(result.model)
+    _print_fits(result.model)
     if args.overlay is not None:
         from .marks import load_marks
         from .overlay import write_outline_overlays, write_overlays

@@ -16,12 +16,14 @@ and moves the model's lids there in its rest pose:
    brighter: the pupil, a dark iris, the lash line) around the middle is the opening
    the photo shows; its ends are the margins. Shading darkens the skin but hardly
    changes its chromaticity, so the shadow under a lid's edge stays skin.
-3. Each lid's offset along the segments, as a fraction of the model's opening (the
-   median over the columns), is what the lid closes (or, negative, opens): the
-   expressions' own lid movers (:class:`facesdk.expressions.library.Lid`, the kind that
-   narrows an eye without shutting it) move it there, the skin and the control mesh
-   together, and the 14 landmarks stay where they were. Measured again on the moved
-   model, what is left is added once more.
+3. Each lid's offset along the segments, as a fraction of the model's opening, is
+   fitted over the columns by a line across the eye (the farthest columns left out in
+   turn): its level in the middle and its tilt toward the outer corner. That is what
+   the lid closes (or, negative, opens): the expressions' own lid movers
+   (:class:`facesdk.expressions.library.Lid`, the kind that narrows an eye without
+   shutting it) move it there, the skin and the control mesh together, and the 14
+   landmarks stay where they were. Measured again on the moved model, what is left is
+   added once more.
 
 An eye the photo shows nearly shut keeps 35 % of the generic opening, so that its lids
 still have an opening to close and to open; one it shows shut, or where no opening is
@@ -47,6 +49,10 @@ Array = NDArray[np.float64]
 MAX_CLOSURE = 0.65
 #: How far either lid may open past the generic head's margin (fraction of the opening).
 MAX_OPENING = 0.3
+#: The most a lid's closure may change from the eye's middle to a corner (its tilt),
+#: and the columns a tilt is measured from (at least, and some on each side).
+MAX_TILT = 0.15
+TILT_COLUMNS = 10
 #: The columns across each eye the opening is measured in, between these fractions of
 #: the eye's width (the corners' slivers are too thin to measure).
 COLUMNS = 25
@@ -75,7 +81,9 @@ class EyeFit:
     """One eye's lids as fitted to the front photo.
 
     ``upper`` and ``lower``: how far each margin moved from the generic head's, as a
-    fraction of its opening (positive: toward the other lid). ``columns``: the columns
+    fraction of its opening (positive: toward the other lid), in the eye's middle;
+    ``upper_tilt`` and ``lower_tilt``: how much more each moved at the outer corner (and
+    less at the inner), linearly across the eye. ``columns``: the columns
     of the photo that showed the opening (of :data:`COLUMNS`). ``opening_mm``: the
     model's opening at its tallest before and after. ``note``: why the fit was held
     back, if it was.
@@ -87,6 +95,8 @@ class EyeFit:
     columns: int
     opening_mm: tuple[float, float]
     note: str = ""
+    upper_tilt: float = 0.0
+    lower_tilt: float = 0.0
 
     def line(self) -> str:
         """One line for a report."""
@@ -94,8 +104,9 @@ class EyeFit:
             return f"{self.side} eye: {self.note}"
         before, after = self.opening_mm
         text = (
-            f"{self.side} eye: upper lid {100 * self.upper:+.0f} %, lower lid "
-            f"{100 * self.lower:+.0f} % of the opening ({before:.1f} -> {after:.1f} mm, "
+            f"{self.side} eye: upper lid {100 * self.upper:+.0f} % (tilt "
+            f"{100 * self.upper_tilt:+.0f}), lower lid {100 * self.lower:+.0f} % (tilt "
+            f"{100 * self.lower_tilt:+.0f}) of the opening ({before:.1f} -> {after:.1f} mm, "
             f"{self.columns} of {COLUMNS} columns)"
         )
         return text + (f"; {self.note}" if self.note else "")
@@ -132,28 +143,33 @@ def _opening_mm(ctx: Any, side: str) -> float:
     return float(np.radians(np.max(up - low)) * prof.radius_mm)
 
 
-def with_eyelids(model: Any, closures: dict[str, tuple[float, float]]) -> Any:
-    """``model`` with each eye's (``side``: (upper, lower)) lids moved in its rest pose
-    by those fractions of its opening (positive: closing), the skin and the control
-    mesh together; the landmarks stay, the attachment is made anew and any expressions
-    are dropped (evaluate them again on the result)."""
+def with_eyelids(model: Any, closures: dict[str, tuple[float, ...]]) -> Any:
+    """``model`` with each eye's (``side``: (upper, lower) or (upper, lower,
+    upper_tilt, lower_tilt)) lids moved in its rest pose by those fractions of its
+    opening (positive: closing; a tilt adds to the closure toward the outer corner and
+    takes from it toward the inner, see :class:`EyeFit`), the skin and the control mesh
+    together; the landmarks stay, the attachment is made anew and any expressions are
+    dropped (evaluate them again on the result)."""
     if not any(c for pair in closures.values() for c in pair):
         return model
     return _reattached(_moved(model, closures, _context(model)))
 
 
-def _moved(model: Any, closures: dict[str, tuple[float, float]], ctx: Any) -> Any:
+def _moved(model: Any, closures: dict[str, tuple[float, ...]], ctx: Any) -> Any:
     """The model (``ctx`` its expressions' context) with each eye's lids moved by its
-    (upper, lower) fractions in its skin and control nodes (attachment kept)."""
+    (upper, lower[, upper_tilt, lower_tilt]) fractions in its skin and control nodes
+    (attachment kept)."""
     from .expressions.library import Lid  # noqa: PLC0415
 
     skin = np.array(model.geometry.vertices, np.float64)
     skin.flags.writeable = False
     d_skin = np.zeros_like(skin)
-    for side, pair in closures.items():
-        for which, c in zip(("upper", "lower"), pair, strict=True):
-            if c:
-                d_skin += ctx._lid_field(Lid(side, which, float(c)), skin, False)
+    for side, values in closures.items():
+        upper, lower, *tilts = (float(x) for x in values)
+        up_tilt, low_tilt = [*tilts, 0.0, 0.0][:2]
+        for which, c, tilt in (("upper", upper, up_tilt), ("lower", lower, low_tilt)):
+            if c or tilt:
+                d_skin += ctx._lid_field(Lid(side, which, c), skin, False, tilt)
     moved = (skin + d_skin).astype(np.float32)
     # Every control node is a skin vertex: it moves to exactly where its vertex does
     # (the attachment then finds it there, as on the adapted head).
@@ -250,6 +266,37 @@ def _margins(
     return points(up), points(low), up - low
 
 
+def _columns_across(ctx: Any, side: str) -> Array:
+    """Where the :data:`COLUMNS` columns of :func:`_margins` lie across the eye: −1 at
+    its inner corner, 1 at its outer (as the lid movers' tilt counts it)."""
+    prof = ctx.lid_profile(side)
+    first = max(prof.upper[0][0], prof.lower[0][0])
+    last = min(prof.upper[0][-1], prof.lower[0][-1])
+    az = first + (last - first) * np.linspace(SPAN[0], SPAN[1], COLUMNS)
+    lo = min(prof.upper[0][0], prof.lower[0][0])
+    hi = max(prof.upper[0][-1], prof.lower[0][-1])
+    toward = -1.0 if side == "right" else 1.0
+    out: Array = np.clip(toward * (az - 0.5 * (lo + hi)) / max(0.5 * (hi - lo), 1e-9), -1, 1)
+    return out
+
+
+def _line(u: Array, f: Array) -> tuple[float, float]:
+    """The line ``f ≈ a + b u`` through the columns' fractions, the farthest from it
+    (beyond three robust spreads, and 0.03) left out and the line fitted again: its
+    level in the eye's middle and its tilt to the outer corner."""
+    keep = np.ones(len(u), bool)
+    a, b = float(np.median(f)), 0.0
+    for _ in range(3):
+        design = np.column_stack([np.ones(int(keep.sum())), u[keep]])
+        a, b = (float(x) for x in np.linalg.lstsq(design, f[keep], rcond=None)[0])
+        res = np.abs(f - a - b * u)
+        new = res <= max(3.0 * 1.4826 * float(np.median(res[keep])), 0.03)
+        if np.array_equal(new, keep) or new.sum() < TILT_COLUMNS:
+            break
+        keep = new
+    return a, b
+
+
 def _linear_rgb(photo: NDArray[np.uint8], xy: Array) -> Array:
     """Linear RGB (0–1) of the photo at pixel positions xy (n, 2), bilinear; NaN off
     the image."""
@@ -328,13 +375,17 @@ def _run_ends(unlike: NDArray[np.bool_], s: Array, gap: int) -> tuple[float, flo
 
 class EyeMeasure(NamedTuple):
     """One eye's lids in a photo against the model's: the fractions of the model's
-    opening each lid stands closer to the other (negative: farther), the columns the
-    opening showed in (0: not measured) and, when it was not, why."""
+    opening each lid stands closer to the other (negative: farther) in the eye's
+    middle, the columns the opening showed in (0: not measured) and, when it was not,
+    why; and how much closer each stands at the outer corner than in the middle (its
+    tilt; as much farther at the inner), when enough columns on both sides show it."""
 
     upper: float
     lower: float
     columns: int
     why: str = ""
+    upper_tilt: float = 0.0
+    lower_tilt: float = 0.0
 
 
 def measure_eyelids(model: Any, camera: Any, photo: NDArray[np.uint8]) -> dict[str, EyeMeasure]:
@@ -381,7 +432,7 @@ def _measure(ctx: Any, camera: Any, photo: NDArray[np.uint8]) -> dict[str, EyeMe
             continue
         unlike = _unlike_skin(np.nan_to_num(rgb), skin)
         gap = max(1, round(0.04 * n))
-        ups, lows = [], []
+        ups, lows, cols = [], [], []
         for k in range(len(pt)):
             if not np.isfinite(rgb[k]).all():
                 continue
@@ -390,6 +441,7 @@ def _measure(ctx: Any, camera: Any, photo: NDArray[np.uint8]) -> dict[str, EyeMe
                 continue
             ups.append(ends[0])
             lows.append(1.0 - ends[1])
+            cols.append(k)
         found = len(ups)
         if found < MIN_COLUMNS * COLUMNS:
             opening = (s >= 0.0) & (s <= 1.0)
@@ -401,8 +453,21 @@ def _measure(ctx: Any, camera: Any, photo: NDArray[np.uint8]) -> dict[str, EyeMe
             )
             out[side] = EyeMeasure(0.0, 0.0, 0, why)
             continue
-        out[side] = EyeMeasure(float(np.median(ups)), float(np.median(lows)), found)
+        u = _columns_across(ctx, side)[cols]
+        if found >= TILT_COLUMNS and (u < 0).sum() >= 3 and (u > 0).sum() >= 3:
+            # The tilt per unit of ``u``: to the corners, as the lid movers count it.
+            (up, up_tilt), (low, low_tilt) = _line(u, np.array(ups)), _line(u, np.array(lows))
+            out[side] = EyeMeasure(up, low, found, "", up_tilt, low_tilt)
+        else:
+            out[side] = EyeMeasure(float(np.median(ups)), float(np.median(lows)), found)
     return out
+
+
+def _clip_tilt(tilt: float, level: float) -> float:
+    """A lid's tilt held to :data:`MAX_TILT` and to what keeps both its ends within
+    the closing and opening limits, given its closure in the middle."""
+    room = max(min(MAX_CLOSURE - level, level + MAX_OPENING), 0.0)
+    return float(np.clip(tilt, -min(MAX_TILT, room), min(MAX_TILT, room)))
 
 
 def _photo_camera(camera: Any, photo: Any, view: str) -> tuple[Any, NDArray[np.uint8]]:
@@ -444,6 +509,7 @@ def fit_eyelids(
     ctx = _context(model)
     before = {side: _opening_mm(ctx, side) for side in ("right", "left")}
     total = {side: [0.0, 0.0] for side in ("right", "left")}
+    tilts = {side: [0.0, 0.0] for side in ("right", "left")}
     columns = {side: 0 for side in ("right", "left")}
     notes = {side: "" for side in ("right", "left")}
     current = model
@@ -451,19 +517,21 @@ def fit_eyelids(
         if k:
             ctx = _context(current)
         found = _measure(ctx, camera, photo)
-        moves: dict[str, tuple[float, float]] = {}
-        for side, (up, low, cols, why) in found.items():
+        moves: dict[str, tuple[float, ...]] = {}
+        for side, (up, low, cols, why, up_tilt, low_tilt) in found.items():
             if cols == 0:
                 if k == 0:
                     notes[side] = f"{why}; its lids are the generic head's"
                 continue
             columns[side] = cols
-            # This pass's fractions are of the current opening: in the generic opening's.
-            left = 1.0 - total[side][0] - total[side][1]
-            want_up = total[side][0] + up * left
-            want_low = total[side][1] + low * left
-            want_up = float(np.clip(want_up, -MAX_OPENING, MAX_CLOSURE))
-            want_low = float(np.clip(want_low, -MAX_OPENING, MAX_CLOSURE))
+            # This pass's fractions are of the current opening: in the generic opening's
+            # (to first order across the eye, for the tilts).
+            (t_up, t_low), (tt_up, tt_low) = total[side], tilts[side]
+            left = 1.0 - t_up - t_low
+            want_up = float(np.clip(t_up + up * left, -MAX_OPENING, MAX_CLOSURE))
+            want_low = float(np.clip(t_low + low * left, -MAX_OPENING, MAX_CLOSURE))
+            want_tu = tt_up + up_tilt * left - up * (tt_up + tt_low)
+            want_tl = tt_low + low_tilt * left - low * (tt_up + tt_low)
             if want_up + want_low > MAX_CLOSURE:
                 notes[side] = (
                     f"the photo shows it nearly shut; it keeps {100 * (1 - MAX_CLOSURE):.0f} % "
@@ -471,11 +539,18 @@ def fit_eyelids(
                 )
                 scale = MAX_CLOSURE / (want_up + want_low)
                 want_up, want_low = want_up * scale, want_low * scale
-            d_up = (want_up - total[side][0]) / max(left, 1e-6)
-            d_low = (want_low - total[side][1]) / max(left, 1e-6)
+                want_tu, want_tl = want_tu * scale, want_tl * scale
+            # Neither end of a lid goes past the limits of its middle.
+            want_tu = _clip_tilt(want_tu, want_up)
+            want_tl = _clip_tilt(want_tl, want_low)
+            d_up = (want_up - t_up) / max(left, 1e-6)
+            d_low = (want_low - t_low) / max(left, 1e-6)
+            d_tu = (want_tu - tt_up + d_up * (tt_up + tt_low)) / max(left, 1e-6)
+            d_tl = (want_tl - tt_low + d_low * (tt_up + tt_low)) / max(left, 1e-6)
             total[side] = [want_up, want_low]
-            if abs(d_up) > 1e-4 or abs(d_low) > 1e-4:
-                moves[side] = (d_up, d_low)
+            tilts[side] = [want_tu, want_tl]
+            if max(abs(d_up), abs(d_low), abs(d_tu), abs(d_tl)) > 1e-4:
+                moves[side] = (d_up, d_low, d_tu, d_tl)
         if not moves:
             break
         current = _moved(current, moves, ctx)
@@ -490,6 +565,8 @@ def fit_eyelids(
             columns[side],
             (before[side], _opening_mm(ctx, side)),
             notes[side],
+            tilts[side][0],
+            tilts[side][1],
         )
         for side in ("right", "left")
     )

@@ -331,18 +331,14 @@ def build(
     )
     del outline_photos
     release_free_memory()
-    if photos and eyelids:
-        stage("eyelids")
-        front = next((v for v in rec.views if v.view == "front"), None)
-        if front is not None and "front" in photos:
-            model = fit_eyelids(model, front, photos["front"])
-        release_free_memory()
-    if photos and irises:
-        stage("irises")
-        front = next((v for v in rec.views if v.view == "front"), None)
-        if front is not None and "front" in photos:
-            model = fit_irises(model, front, photos["front"])
-        release_free_memory()
+    # The eyes' fits read the front photo at its full size, each in turn.
+    front = next((v for v in rec.views if v.view == "front"), None)
+    for name, wanted, fit in (("eyelids", eyelids, fit_eyelids), ("irises", irises, fit_irises)):
+        if photos and wanted:
+            stage(name)
+            if front is not None and "front" in photos:
+                model = fit(model, front, photos["front"])
+            release_free_memory()
     texture_png = None
     if photos:
         stage("texture")

@@ -74,8 +74,8 @@ class PhotographedSubject:
         colours).
     eyelids : dict of str to (float, float)
         How far each eye's (``right``, ``left``) upper and lower lids stand closer to
-        the other than the generic head's, as fractions of its opening (see
-        :func:`facesdk.eyelids.with_eyelids`).
+        the other than the generic head's, as fractions of its opening, and each lid's
+        tilt (see :func:`facesdk.eyelids.with_eyelids`).
     iris_mm : float or None
         The true radius (mm) of both irises, as seen from in front (see
         :func:`facesdk.irises.with_irises`).
@@ -88,7 +88,7 @@ class PhotographedSubject:
     photos: dict[str, NDArray[np.uint8]]
     exposure: dict[str, NDArray[np.float64]]
     lit: bool = True
-    eyelids: dict[str, tuple[float, float]] | None = None
+    eyelids: dict[str, tuple[float, ...]] | None = None
     iris_mm: float | None = None
 
     def photographed(
@@ -268,15 +268,21 @@ def photographed_subject(
     )
     rng = np.random.default_rng([seed, 7])
     truth = adapt(subject.points)
-    lids: dict[str, tuple[float, float]] = {"right": (0.0, 0.0), "left": (0.0, 0.0)}
+    lids: dict[str, tuple[float, ...]] = {"right": (0.0, 0.0), "left": (0.0, 0.0)}
     if eyelids:
         # A stream of its own, so the skin and the photos are the same with or without.
         eye_rng = np.random.default_rng([seed, 11])
         upper, lower = eye_rng.uniform(0.05, 0.3), eye_rng.uniform(0.0, 0.12)
+        # The openings' tilts too: a lid closer toward the outer corner and farther
+        # toward the inner (or the other way), as people's are, from yet another.
+        tilt_rng = np.random.default_rng([seed, 13])
+        up_tilt, low_tilt = tilt_rng.uniform(-0.08, 0.08), tilt_rng.uniform(-0.05, 0.05)
         lids = {
             side: (
                 float(upper + eye_rng.uniform(-0.03, 0.03)),
                 float(max(lower + eye_rng.uniform(-0.03, 0.03), 0.0)),
+                float(up_tilt + tilt_rng.uniform(-0.02, 0.02)),
+                float(low_tilt + tilt_rng.uniform(-0.02, 0.02)),
             )
             for side in ("right", "left")
         }

@@ -98,6 +98,12 @@ class SurfaceFit:
         if not self.rounds:
             return [*self.notes] or ["no skin seen by two photos"]
         first = self.rounds[0]
+        if not first.used:
+            return [
+                f"{first.measured} of {first.points} face points measured by the photos: "
+                "too few, the face stays as it was",
+                *self.notes,
+            ]
         text = (
             f"{first.measured} of {first.points} face points measured by the photos, "
             f"{first.median_mm:.2f} mm from the model (median) before, "

@@ -180,8 +180,9 @@ class _LidGeometry:
     the eye's centre (``rel``, model units; ``rho``, mm), the parts of ``rel`` across
     and along the axis its meridian turns about (``cross``, ``along``: see
     :func:`_rotate_each`), the opening and corner fade at their azimuths, where they lie
-    against the margins (``m``: 0 at the lower margin, 1 at the upper) and their reach
-    weight."""
+    against the margins (``m``: 0 at the lower margin, 1 at the upper), their reach
+    weight, and where they lie across the eye (``across``: −1 at the inner corner, 1 at
+    the outer, held beyond them)."""
 
     near: NDArray[np.int64]
     rel: Array
@@ -196,6 +197,7 @@ class _LidGeometry:
     on_ball: NDArray[np.bool_]
     m: Array
     reach: Array
+    across: Array
 
 
 #: Mouth parts on one side of the mouth line whatever their position: the upper teeth
@@ -371,6 +373,14 @@ class _Context:
             az, el, rho = self._spherical(sub, prof.centre)
             bu, bl, fade = prof.at(az)
             opening = np.maximum(bu - bl, 0.0)
+            # Azimuth grows toward +x, the person's left: the right eye's outer corner
+            # is its first, the left eye's its last.
+            first = min(prof.upper[0][0], prof.lower[0][0])
+            last = max(prof.upper[0][-1], prof.lower[0][-1])
+            toward = -1.0 if eye == "right" else 1.0
+            across = np.clip(
+                toward * (az - 0.5 * (first + last)) / max(0.5 * (last - first), 1e-9), -1, 1
+            )
             a = np.radians(az)
             rel = sub - prof.centre
             # Each point turns along its own meridian of the eyeball: about the
@@ -393,12 +403,15 @@ class _Context:
                 # (toward the brow, the temple, the cheek) less and less, stretching
                 # as a lid does.
                 reach=smooth_weight((rho - prof.radius_mm - LID_FULL_MM) / LID_FADE_MM),
+                across=across,
             )
         return geo
 
-    def _lid_field(self, lid: Lid, points: Array, shut: bool) -> Array:
+    def _lid_field(self, lid: Lid, points: Array, shut: bool, tilt: float = 0.0) -> Array:
         """Displacement of points by a lid's turn about its eyeball's centre, as part
-        of a shape that shuts the eye or not (see :func:`shuts`)."""
+        of a shape that shuts the eye or not (see :func:`shuts`); with ``tilt`` (only
+        where the eye is not shut), the lid closes by ``lid.close + tilt`` at the outer
+        corner and ``lid.close − tilt`` at the inner, linearly between."""
         out = np.zeros_like(points)
         geo = self._lid_geometry(lid.eye, points)
         if geo is None:
@@ -428,7 +441,8 @@ class _Context:
             # skin keeps its order.
             in_band = np.where(on_ball, near, near * reach)
         w = np.where(geo.band, in_band, np.where(beyond, reach, 0.0)) * geo.fade
-        angles = sign * lid.close * geo.opening * w
+        close = lid.close + (tilt * geo.across if tilt and not shut else 0.0)
+        angles = sign * close * geo.opening * w
         # Each point turns along its own meridian of the eyeball, so its elevation
         # changes by exactly the angle, at the eye's corners as in its middle.
         rel = geo.rel
