@@ -321,6 +321,8 @@ def fit_surface(
     skin = moved[0]
     chosen = _spaced(skin[candidates], SPACING_M)
     index = np.asarray(candidates, np.int64)[chosen]
+    if len(index) < 20:
+        return SurfaceFit(moved, (), math.nan, 0.0, ("no face skin to measure: not fitted",))
     rounds: list[SurfaceRound] = []
     after = math.nan
     centres = _centres(skin[index], CENTRE_SPACING_M)
