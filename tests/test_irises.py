@@ -92,7 +92,7 @@ def test_the_irises_measured_in_the_front_photo_are_the_persons(seed: int) -> No
     """People with irises 10.9-12.7 mm across, built from their marks: each iris
     measured in the front photo lies within 0.1 mm (radius) of the truth, and the
     irises' pixels at the front camera overlap the person's better. Measured: IoU
-    0.85 -> 0.93 (seed 3), 0.84 -> 0.96 (4), 0.93 -> 0.97 (5)."""
+    0.84 -> 0.93 (seed 3), 0.84 -> 0.96 (4), 0.93 -> 0.97 (5)."""
     b, lids, fitted = _fitted(seed)
     truth_mm = b.sample.iris_mm
     assert truth_mm is not None and abs(truth_mm - GENERIC_MM) > 0.3
