@@ -98,6 +98,7 @@ class SurfaceFit:
         if not self.rounds:
             return [*self.notes] or ["no skin seen by two photos"]
         first = self.rounds[0]
+        after = "" if math.isnan(self.after_mm) else f"{self.after_mm:.2f} mm after "
         if not first.used:
             return [
                 f"{first.measured} of {first.points} face points measured by the photos: "
@@ -107,7 +108,7 @@ class SurfaceFit:
         text = (
             f"{first.measured} of {first.points} face points measured by the photos, "
             f"{first.median_mm:.2f} mm from the model (median) before, "
-            f"{self.after_mm:.2f} mm after ({self.seconds:.1f} s)"
+            f"{after or 'not measured after '}({self.seconds:.1f} s)"
         )
         return [text, *self.notes]
 
@@ -340,6 +341,7 @@ def fit_surface(
             break
         if ok.sum() < 20:
             rounds.append(SurfaceRound(len(index), int(ok.sum()), 0, median_mm))
+            after = median_mm if k else after
             break
         p, v = pts[ok], offset[ok, None] * nrm[ok]
         w = np.clip((peak[ok] - MIN_SCORE) / (1.0 - MIN_SCORE), 0.1, 1.0)
