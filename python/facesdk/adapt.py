@@ -598,22 +598,16 @@ SURFACE_EYE_FADE_M = 0.008
 def _surface_candidates(head: Any, geometry: Array, targets: Array) -> NDArray[np.int64]:
     """The skin vertices :mod:`facesdk.stereo` may measure: the face, without the lids,
     the eye openings and the lips' meeting line."""
-    from .reconstruction import head_frame  # noqa: PLC0415
+    from .likeness import _Frame  # noqa: PLC0415
 
-    axes = head_frame(targets)
-    at = {n: targets[i] for i, n in enumerate(LANDMARKS)}
-    origin = 0.5 * (at["right_pupil"] + at["left_pupil"])
-    local = (geometry - origin) @ axes.T
-    ears = np.mean([(p - origin) @ axes[2] for n, p in at.items() if "_ear_" in n])
-    brow = (0.5 * (at["right_eyebrow_inner"] + at["left_eyebrow_inner"]) - origin) @ axes[1]
-    lip = (at["lip_center"] - origin) @ axes[1]
+    frame = _Frame.of(targets)
+    local = (geometry - frame.origin) @ frame.axes.T
     face = (
-        (local[:, 2] > ears + SURFACE_FRONT_M)
-        & (local[:, 1] < brow + SURFACE_ABOVE_BROW_M)
-        & (local[:, 1] > lip - SURFACE_BELOW_LIP_M)
+        (local[:, 2] > frame.ears + SURFACE_FRONT_M)
+        & (local[:, 1] < frame.brow + SURFACE_ABOVE_BROW_M)
+        & (local[:, 1] > frame.lip - SURFACE_BELOW_LIP_M)
     )
-    for side in ("right", "left"):
-        centre = at[f"{side}_pupil"] - axes[2] * EYE_RADIUS * 1e-3
+    for centre in _eyeball_centres(targets):
         face &= np.linalg.norm(geometry - centre, axis=1) > SURFACE_EYE_M
     slit = geometry[np.unique(np.asarray(head.slit, np.int64))]
     if len(slit):
@@ -621,6 +615,15 @@ def _surface_candidates(head: Any, geometry: Array, targets: Array) -> NDArray[n
         face &= near > SURFACE_MOUTH_M
     out: NDArray[np.int64] = np.flatnonzero(face)
     return out
+
+
+def _eyeball_centres(targets: Array) -> list[Array]:
+    """Where the eyeballs' centres are for the landmarks ``targets``: behind each pupil
+    by the eyeball's radius, along the head's axis out of the face."""
+    from .reconstruction import head_frame  # noqa: PLC0415
+
+    out = head_frame(targets)[2] * EYE_RADIUS * 1e-3
+    return [targets[LANDMARK_INDEX[f"{side}_pupil"]] - out for side in ("right", "left")]
 
 
 def _cameras(reconstruction: Any, doing: str) -> Any:
@@ -667,13 +670,7 @@ def _fit_surface(
 def _away_from_eyes(targets: Array) -> Callable[[Array], Array]:
     """0 within :data:`SURFACE_EYE_M` of an eyeball's centre, rising smoothly to 1 over
     :data:`SURFACE_EYE_FADE_M` beyond."""
-    from .reconstruction import head_frame  # noqa: PLC0415
-
-    axes = head_frame(targets)
-    centres = [
-        targets[LANDMARK_INDEX[f"{side}_pupil"]] - axes[2] * EYE_RADIUS * 1e-3
-        for side in ("right", "left")
-    ]
+    centres = _eyeball_centres(targets)
 
     def reach(points: Array) -> Array:
         d = np.min([np.linalg.norm(points - c, axis=1) for c in centres], axis=0)

@@ -67,6 +67,8 @@ SKIN_BAND = (0.3, 0.7)
 UNLIKE = 5.0
 MIN_SPREAD = 0.006
 DARK, BRIGHT = 0.4, 1.6
+#: Rec. 709 luminance of linear RGB.
+LUMA = np.array([0.2126, 0.7152, 0.0722])
 #: An eye is measured when at least this fraction of its columns shows an opening, and
 #: its opening stands at least this many pixels tall in the photo.
 MIN_COLUMNS = 0.4
@@ -332,16 +334,12 @@ def _unlike_skin(rgb: Array, skin: Array) -> NDArray[np.bool_]:
         out: Array = c / np.maximum(c.sum(axis=-1, keepdims=True), 1e-6)
         return out[..., :2]
 
-    def luminance(c: Array) -> Array:
-        out: Array = c @ np.array([0.2126, 0.7152, 0.0722])
-        return out
-
     ch = chroma(skin)
     centre = np.median(ch, axis=0)
     spread = np.maximum(1.4826 * np.median(np.abs(ch - centre), axis=0), MIN_SPREAD)
-    y_skin = float(np.median(luminance(skin)))
+    y_skin = float(np.median(skin @ LUMA))
     dist = np.linalg.norm((chroma(rgb) - centre) / spread, axis=-1)
-    y = luminance(rgb)
+    y = rgb @ LUMA
     out: NDArray[np.bool_] = (dist > UNLIKE) | (y < DARK * y_skin) | (y > BRIGHT * y_skin)
     return out
 
@@ -470,42 +468,15 @@ def _clip_tilt(tilt: float, level: float) -> float:
     return float(np.clip(tilt, -min(MAX_TILT, room), min(MAX_TILT, room)))
 
 
-def _photo_camera(camera: Any, photo: Any, view: str) -> tuple[Any, NDArray[np.uint8]]:
-    """``camera`` checked and scaled to ``photo``'s size (the photo may be a uniform
-    scale of its image), and the photo checked as RGB(A) uint8."""
-    from .render import Camera, check_camera  # noqa: PLC0415
-
-    cam = check_camera(camera, AdaptationError, what=f"{view} camera")
-    photo = np.asarray(photo)
-    if photo.dtype != np.uint8 or photo.ndim != 3 or photo.shape[2] not in (3, 4):
-        raise AdaptationError(
-            f"{view} photo: expected an RGB image (h, w, 3) of uint8, got shape "
-            f"{photo.shape} of {photo.dtype}"
-        )
-    h, w = photo.shape[:2]
-    scale = w / cam.width
-    if abs(h / cam.height - scale) > 0.01 * scale:
-        raise AdaptationError(
-            f"{view} photo: {w}x{h} is not the camera's image ({cam.width}x{cam.height}) "
-            "or a uniform scale of it"
-        )
-    scaled = Camera(
-        np.asarray(camera.rotation, np.float64),
-        np.asarray(camera.translation, np.float64),
-        cam.focal_px * scale,
-        w,
-        h,
-    )
-    return scaled, photo
-
-
 def fit_eyelids(
     model: Any, camera: Any, photo: NDArray[np.uint8], *, view: str = "front", passes: int = 2
 ) -> Any:
     """``model`` with its lids where ``photo`` (the front photo, RGB, as ``camera``
     took it) shows them (see the module's description); the report is the result's
     ``eyelids`` (:class:`EyelidFit`)."""
-    camera, photo = _photo_camera(camera, photo, view)
+    from .render import photo_camera  # noqa: PLC0415
+
+    camera, photo = photo_camera(camera, photo, AdaptationError, view)
     ctx = _context(model)
     before = {side: _opening_mm(ctx, side) for side in ("right", "left")}
     total = {side: [0.0, 0.0] for side in ("right", "left")}

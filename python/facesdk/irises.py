@@ -208,9 +208,10 @@ def _remapped(v: Array, e: _Eye, target: float) -> tuple[Array, Array]:
 def measure_irises(model: Any, camera: Any, photo: NDArray[np.uint8]) -> dict[str, IrisMeasure]:
     """Each eye's (``right``, ``left``) iris radius (mm) in ``photo`` (RGB, the size of
     ``camera``'s image): see the module's description."""
-    from .eyelids import _context, _photo_camera  # noqa: PLC0415
+    from .eyelids import _context  # noqa: PLC0415
+    from .render import photo_camera  # noqa: PLC0415
 
-    camera, photo = _photo_camera(camera, photo, "front")
+    camera, photo = photo_camera(camera, photo, AdaptationError, "front")
     return _measure(model, _context(model), camera, photo)
 
 
@@ -312,9 +313,9 @@ def _edges(
 ) -> tuple[Array, tuple[int, int]]:
     """The limbus's points (n, 2) along the rays either side of ``centre`` (pixels),
     and how many rays on each side found it."""
-    from .eyelids import _linear_rgb, _unlike_skin  # noqa: PLC0415
+    from .eyelids import LUMA, _linear_rgb, _unlike_skin  # noqa: PLC0415
 
-    y_skin = float(np.median(skin @ np.array([0.2126, 0.7152, 0.0722])))
+    y_skin = float(np.median(skin @ LUMA))
     away = round(AWAY_PX * PER_PX)
     n = int(np.ceil((hi + 2 * AWAY_PX + 2.0) * PER_PX))
     r = np.arange(n) / PER_PX
@@ -341,7 +342,7 @@ def _edges(
             # How far the ray stays in the opening.
             leave = np.flatnonzero(~inside & (r > 0.5 * lo))
             end = r[leave[0]] if leave.size else r[-1]
-            y = np.convolve(rgb @ np.array([0.2126, 0.7152, 0.0722]), kernel, mode="same")
+            y = np.convolve(rgb @ LUMA, kernel, mode="same")
             slope = np.gradient(y)
             window = np.flatnonzero((r >= lo) & (r <= min(hi, end - AWAY_PX - 1.0)))
             if window.size < 3:
@@ -400,9 +401,10 @@ def fit_irises(model: Any, camera: Any, photo: NDArray[np.uint8], *, view: str =
     """``model`` with irises of the size ``photo`` (the front photo, RGB, as
     ``camera`` took it) shows (see the module's description); the report is the
     result's ``irises`` (:class:`IrisFit`)."""
-    from .eyelids import _context, _photo_camera  # noqa: PLC0415
+    from .eyelids import _context  # noqa: PLC0415
+    from .render import photo_camera  # noqa: PLC0415
 
-    camera, photo = _photo_camera(camera, photo, view)
+    camera, photo = photo_camera(camera, photo, AdaptationError, view)
     before = float(np.mean([iris_radius_mm(model, s) for s in ("right", "left")]))
     found = _measure(model, _context(model), camera, photo)
     counted = [(m.radius_mm, m.rays) for m in found.values() if m.rays]

@@ -30,6 +30,7 @@ __all__ = [
     "Rendering",
     "SkinTexture",
     "check_camera",
+    "photo_camera",
     "project",
     "render",
     "render_mesh",
@@ -161,6 +162,36 @@ def check_camera(
         check_int(fields[3], f"{what}.width", error, low=1, high=16384),
         check_int(fields[4], f"{what}.height", error, low=1, high=16384),
     )
+
+
+def photo_camera(
+    camera: CameraLike, photo: Any, error: type[FaceSdkError], view: str
+) -> tuple[Camera, NDArray[np.uint8]]:
+    """``camera`` checked and scaled to ``photo``'s size (the photo may be a uniform
+    scale of its image), and the photo checked as RGB(A) uint8; ``error`` is the
+    caller's stage, ``view`` the photo's name in its messages."""
+    cam = check_camera(camera, error, what=f"{view} camera")
+    image = np.asarray(photo)
+    if image.dtype != np.uint8 or image.ndim != 3 or image.shape[2] not in (3, 4):
+        raise error(
+            f"{view} photo: expected an RGB image (h, w, 3) of uint8, got shape "
+            f"{image.shape} of {image.dtype}"
+        )
+    h, w = image.shape[:2]
+    scale = w / cam.width
+    if abs(h / cam.height - scale) > 0.01 * scale:
+        raise error(
+            f"{view} photo: {w}x{h} is not the camera's image ({cam.width}x{cam.height}) "
+            "or a uniform scale of it"
+        )
+    scaled = Camera(
+        np.asarray(camera.rotation, np.float64),
+        np.asarray(camera.translation, np.float64),
+        cam.focal_px * scale,
+        w,
+        h,
+    )
+    return scaled, image
 
 
 def _output_size(cam: _CheckedCamera, size: object, error: type[FaceSdkError]) -> tuple[int, int]:

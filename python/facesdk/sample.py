@@ -327,11 +327,10 @@ CHEEK_AT_M, CHEEK_WIDTH_M = (0.042, -0.032), 0.014
 def cheek_centres(model: FaceModel) -> NDArray[np.float64]:
     """The skin points (2, 3) at the middle of the right and the left cheek of
     ``model``: where :func:`fuller_cheeks` raises them."""
-    from .reconstruction import head_frame  # noqa: PLC0415
+    from .likeness import _Frame  # noqa: PLC0415
 
-    points = np.array([model.landmarks[n] for n in LANDMARKS], np.float64)
-    axes = head_frame(points)
-    origin = 0.5 * (model.landmarks["right_pupil"] + model.landmarks["left_pupil"])
+    frame = _Frame.of(np.array([model.landmarks[n] for n in LANDMARKS], np.float64))
+    axes, origin = frame.axes, frame.origin
     v = np.asarray(model.geometry.vertices, np.float64)
     n = np.asarray(model.geometry.normals, np.float64)
     local = (v - origin) @ axes.T

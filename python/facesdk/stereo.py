@@ -42,6 +42,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from .errors import AdaptationError
+
 __all__ = ["WORK_SIDE", "SurfaceFit", "SurfaceRound", "fit_surface", "work_photo"]
 
 Array = NDArray[np.float64]
@@ -294,7 +296,7 @@ def fit_surface(
         How much of the field (0-1) each point (n, 3) takes: where the skin must not
         move (around the eyes, whose lids are fitted later), 0.
     """
-    from .render import Camera  # noqa: PLC0415
+    from .render import photo_camera  # noqa: PLC0415
     from .silhouette import _apply, _centres, _smooth_field  # noqa: PLC0415
 
     t0 = time.perf_counter()
@@ -304,17 +306,8 @@ def fit_surface(
         name = getattr(cam, "view", "")
         if name == "extra" or name not in photos:
             continue
-        photo = np.asarray(photos[name])
-        scale = photo.shape[1] / cam.width
-        cams.append(
-            Camera(
-                np.asarray(cam.rotation, np.float64),
-                np.asarray(cam.translation, np.float64),
-                float(cam.focal_px) * scale,
-                photo.shape[1],
-                photo.shape[0],
-            )
-        )
+        scaled, photo = photo_camera(cam, photos[name], AdaptationError, name)
+        cams.append(scaled)
         grays.append(_gray(photo))
     if len(cams) < 2:
         return SurfaceFit(moved, (), math.nan, 0.0, ("fewer than two photos: not fitted",))
