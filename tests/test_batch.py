@@ -110,6 +110,7 @@ def test_jobs_are_checked_field_by_field(tmp_path: Path) -> None:
         '{"id": "a", "build": {"marks": "m", "eyelids": 1}}': "build.eyelids",
         '{"id": "a", "build": {"marks": "m", "irises": "no"}}': "build.irises",
         '{"id": "a", "build": {"marks": "m", "surface": 0}}': "build.surface",
+        '{"id": "a", "build": {"marks": "m", "registration": 1}}': "build.registration",
         '{"id": "a", "build": {"marks": "m", "colour": 1}}': "unknown key 'colour'",
         '{"id": "a", "build": {"marks": "m"}, "pack": {"model": "x.glb", "clip": "joy"}}': (
             "pack.model: a job that builds"

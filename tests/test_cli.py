@@ -308,6 +308,10 @@ def test_build_without_photos_and_with_some(tmp_path: Path, marks_doc: dict[str,
     irises = [line for line in out.stdout.splitlines() if "irises:" in line]
     assert len(irises) == 3 and "mm across" in irises[0], irises
     assert "irises: both eyes: 12.0 -> " in irises[2]
+    # The photos are registered to the front one before they are blended.
+    registered = [line for line in out.stdout.splitlines() if "registration:" in line]
+    assert len(registered) == 1 and "to the front photo: " in registered[0], registered
+    assert "right " in registered[0] and "left " in registered[0]
     kept = run(
         "build",
         marks,
@@ -318,11 +322,12 @@ def test_build_without_photos_and_with_some(tmp_path: Path, marks_doc: dict[str,
         "--no-eyelids",
         "--no-irises",
         "--no-surface",
+        "--no-registration",
         "--no-expressions",
     )
     assert kept.returncode == 0, kept.stderr
     assert "eyelids:" not in kept.stdout and "irises:" not in kept.stdout
-    assert "surface:" not in kept.stdout
+    assert "surface:" not in kept.stdout and "registration:" not in kept.stdout
     texture = cv2.imread(str(tmp_path / "some" / "texture.png"))
     assert texture.shape == (256, 256, 3)
     # A photo whose size disagrees with its marks is refused before anything is written.

@@ -84,6 +84,7 @@ def job(subject: ScanSubject) -> Job:
         gain_compensation=False,
         multiband=False,
         blend_rings=1,
+        register=False,
     )
     s, rot, t = scan_module.similarity(subject.scan.landmarks, rec.points)
     return Job(

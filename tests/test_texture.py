@@ -142,6 +142,7 @@ def test_no_seam_at_region_borders(
         gain_compensation=False,
         multiband=False,
         blend_rings=1,
+        register=False,
     )
     assert seam(tex) < 0.85 * seam(paper)
 

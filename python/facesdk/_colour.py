@@ -13,6 +13,9 @@ from numpy.typing import NDArray
 from . import _core
 from ._arrays import require
 
+#: Rec. 709 luminance of linear RGB.
+LUMA = np.array([0.2126, 0.7152, 0.0722])
+
 __all__ = ["linear_to_srgb8", "srgb8", "srgb8_to_linear"]
 
 

@@ -469,7 +469,10 @@ def sample_texels(
     tolerance: float,
     photo_origin: tuple[int, int] = ...,
     photo_size: tuple[int, int] | None = None,
+    shifts: _F32 | None = None,
 ) -> TexelSamples:
     """Linear colour and viewing-angle weight of every texel in a photo; ``photo`` may
     be a crop (its top-left pixel at ``photo_origin``) of a ``photo_size`` (width,
-    height) photo that holds every pixel the texels read."""
+    height) photo that holds every pixel the texels read. ``shifts`` (n, 2) moves where
+    each texel's colour is read, in the camera's pixels (its visibility and weight stay
+    those of its own point)."""

@@ -279,6 +279,9 @@ def _print_build(result: Any, marks: object) -> None:
             f"  {result.texture_path}: {tex.size}x{tex.size} from {len(tex.views)} photos "
             f"({seen:.0f} % of the texels seen), {tex.timings['total']:.2f} s"
         )
+        if tex.registration is not None:
+            for line in tex.registration.lines():
+                print(f"  registration: {line}")
         print(f"  {result.glb_path}: the textured face model, {_glb_details(result.glb_path)}")
     else:
         print(
@@ -387,6 +390,7 @@ def _cmd_build(args: argparse.Namespace) -> int:
             surface=not args.no_surface,
             eyelids=not args.no_eyelids,
             irises=not args.no_irises,
+            registration=not args.no_registration,
         )
     finally:
         if progress is not None:
@@ -858,6 +862,12 @@ def build_parser() -> argparse.ArgumentParser:
         "--no-irises",
         action="store_true",
         help="keep the generic head's irises (12 mm across), not measured in the front photo",
+    )
+    b.add_argument(
+        "--no-registration",
+        action="store_true",
+        help="blend the photos into the texture as they are, not registered to the front "
+        "photo first",
     )
     b.add_argument(
         "--overlay",

@@ -38,6 +38,7 @@ from typing import Any, NamedTuple
 import numpy as np
 from numpy.typing import NDArray
 
+from ._colour import LUMA
 from .errors import AdaptationError
 
 __all__ = ["EyeFit", "EyeMeasure", "EyelidFit", "fit_eyelids", "measure_eyelids", "with_eyelids"]
@@ -67,8 +68,6 @@ SKIN_BAND = (0.3, 0.7)
 UNLIKE = 5.0
 MIN_SPREAD = 0.006
 DARK, BRIGHT = 0.4, 1.6
-#: Rec. 709 luminance of linear RGB.
-LUMA = np.array([0.2126, 0.7152, 0.0722])
 #: An eye is measured when at least this fraction of its columns shows an opening, and
 #: its opening stands at least this many pixels tall in the photo.
 MIN_COLUMNS = 0.4

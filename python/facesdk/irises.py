@@ -313,7 +313,8 @@ def _edges(
 ) -> tuple[Array, tuple[int, int]]:
     """The limbus's points (n, 2) along the rays either side of ``centre`` (pixels),
     and how many rays on each side found it."""
-    from .eyelids import LUMA, _linear_rgb, _unlike_skin  # noqa: PLC0415
+    from ._colour import LUMA  # noqa: PLC0415
+    from .eyelids import _linear_rgb, _unlike_skin  # noqa: PLC0415
 
     y_skin = float(np.median(skin @ LUMA))
     away = round(AWAY_PX * PER_PX)

@@ -251,6 +251,7 @@ def build(
     surface: bool = True,
     eyelids: bool = True,
     irises: bool = True,
+    registration: bool = True,
 ) -> BuildResult:
     """Reconstruct, adapt and texture a face from a marks file and its photos, and give
     it its expressions.
@@ -295,6 +296,11 @@ def build(
         Measure the irises in the front photo and give the model's eyes irises of that
         size (:func:`facesdk.fit_irises`; the generic head's are 12 mm across). The
         report is ``result.model.irises``.
+    registration
+        Register each photo's contribution to the texture to the front photo's before
+        they are blended (:mod:`facesdk.registration`), so that skin a few millimetres
+        off the person's does not double features along the seams between photos. The
+        report is ``result.model.texture.registration``.
 
     Raises
     ------
@@ -342,7 +348,7 @@ def build(
     texture_png = None
     if photos:
         stage("texture")
-        texture = build_texture(model, rec.views, photos, size=texture_size)
+        texture = build_texture(model, rec.views, photos, size=texture_size, register=registration)
         model = model.with_texture(texture)
         texture_png = encode_image(texture.image, "png")
         del texture

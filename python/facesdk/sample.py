@@ -17,6 +17,7 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
+import cv2
 import numpy as np
 from numpy.typing import NDArray
 
@@ -247,6 +248,7 @@ def photographed_subject(
     eyelids: bool = True,
     irises: bool = True,
     cheeks_mm: float = 0.0,
+    skin_detail: float = 0.0,
 ) -> PhotographedSubject:
     """A synthetic person and their five photos (RGB), reproducible from ``seed``.
 
@@ -261,7 +263,10 @@ def photographed_subject(
     person's irises are their own size (10.6-13.0 mm across, as adults' are), the
     same in both eyes; without, the generic head's 12 mm. ``cheeks_mm`` makes the
     person's cheeks that much fuller than the generic head's (see :func:`fuller_cheeks`):
-    a shape the 14 points and the outlines do not show.
+    a shape the 14 points and the outlines do not show. ``skin_detail`` mottles the
+    skin with a random pattern about half a millimetre fine (as pores and fine freckles
+    do), by that fraction of its brightness (its standard deviation): detail every photo
+    shows, as the texture step's registration of one photo to another needs.
     """
     subject = synthetic_subject(
         seed, noise_px=noise_px, image_size=image_size, distance_m=distance_m
@@ -295,6 +300,15 @@ def photographed_subject(
         truth = with_irises(truth, {"right": radius, "left": radius})
     iris_mm = iris_radius_mm(truth, "right")
     skin, iris = procedural_skin(rng, size=texture_size)
+    if skin_detail:
+        # A stream of its own, so the rest is the same with or without.
+        white = np.random.default_rng([seed, 14]).standard_normal(skin.shape[:2])
+        mottle = np.asarray(
+            cv2.GaussianBlur(white.astype(np.float32), (0, 0), 2.0 * texture_size / 1024),
+            np.float32,
+        )
+        mottle /= max(float(mottle.std()), 1e-12)
+        skin = np.clip(skin * (1.0 + skin_detail * mottle)[..., None], 0.0, 1.0).astype(np.float32)
     texture = linear_to_srgb8(skin)
     # The true head as the photos show it: skin with the true texture, eyes with the
     # true iris colour, the (closed) mouth.

@@ -46,9 +46,9 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
-from . import _core
+from . import _core, registration
 from ._arrays import check_bool, check_int, points, require, triangles
-from ._colour import linear_to_srgb8, srgb8_to_linear
+from ._colour import LUMA, linear_to_srgb8, srgb8_to_linear
 from ._io import encode_image
 from ._memory import release_free_memory
 from ._mesh import fit_sphere, join
@@ -94,6 +94,9 @@ class Texture:
         Linear RGB of the irises in the front photo, if it shows them.
     timings : dict of str to float
         Seconds per step.
+    registration : Registration or None
+        How the photos' contributions were registered before the blend (None when they
+        were not: one photo, or ``register=False``).
     """
 
     image: NDArray[np.uint8]
@@ -103,6 +106,7 @@ class Texture:
     gains: NDArray[np.float64]
     iris_colour: NDArray[np.float64] | None
     timings: dict[str, float] = field(default_factory=dict)
+    registration: registration.Registration | None = None
 
     @property
     def size(self) -> int:
@@ -714,7 +718,9 @@ class _Sampler:
         depth = render_mesh(occluder_v, occluder_f, small, supersample=1, specular=0.0).depth
         return require(cv2.erode(depth, np.ones((3, 3), np.uint8)), np.float32), float(scale)
 
-    def __call__(self, v: _View, corners: NDArray[np.uint32], bary: F32) -> Any:
+    def __call__(
+        self, v: _View, corners: NDArray[np.uint32], bary: F32, shifts: F32 | None = None
+    ) -> Any:
         cam = v.camera
         return _core.sample_texels(
             self.vertices,
@@ -736,7 +742,51 @@ class _Sampler:
             tolerance=DEPTH_TOLERANCE_M,
             photo_origin=v.origin,
             photo_size=v.full_size,
+            shifts=shifts,
         )
+
+
+def _register(
+    model: Any,
+    cams: Sequence[_View],
+    sampler: _Sampler,
+    size: int,
+    rings: int,
+    reference: int,
+) -> tuple[list[F32 | None], registration.Registration]:
+    """Register the photos' contributions to the reference photo's
+    (:mod:`facesdk.registration`) on an atlas of at most :data:`registration.SIDE`
+    texels: per photo, where its texels should read it (or None), and the report."""
+    g = model.geometry
+    side = min(size, registration.SIDE)
+    lay = _layout(
+        np.asarray(g.uvs, np.float32),
+        np.asarray(g.faces, np.uint32),
+        np.asarray(model.regions, np.uint8),
+        side,
+        rings,
+    )
+    corners = lay.corner
+    bary = lay.bary
+    v = np.asarray(g.vertices, np.float32)
+    b0 = (1.0 - bary[:, 0] - bary[:, 1])[:, None]
+    points = b0 * v[corners[:, 0]] + bary[:, :1] * v[corners[:, 1]] + bary[:, 1:] * v[corners[:, 2]]
+    del v
+    luminance: list[F32] = []
+    angle_w: list[F32] = []
+    for cam in cams:
+        samples = sampler(cam, corners, bary)
+        luminance.append(samples.colour @ LUMA.astype(np.float32))
+        angle_w.append(samples.weight)
+        del samples
+    weights = _photo_weights([c.name for c in cams], lay.region_weights, angle_w)
+    views = []
+    for cam, lum, angle, weight in zip(cams, luminance, angle_w, weights, strict=True):
+        uv, z = project(points, cam.camera)
+        uv[z <= 1e-4] = np.nan
+        views.append(registration.AtlasView(cam.name, lum, angle, weight, uv.astype(np.float32)))
+    del luminance, angle_w, weights
+    return registration.register(side, lay.index, points, views, reference)
 
 
 def _chunks(layout: _Layout, rows_multiple: int) -> list[tuple[int, int]]:
@@ -761,6 +811,7 @@ def build_texture(
     view_angle: bool = True,
     low_band_texels: int = 32,
     blend_rings: int = 4,
+    register: bool = True,
 ) -> Texture:
     """The texture of ``model`` from ``photos`` (§2.5 and the extensions above).
 
@@ -777,8 +828,10 @@ def build_texture(
         are skipped.
     size
         Side of the texture, a power of two from 64 to 8192.
-    gain_compensation, multiband, view_angle
-        The extensions beyond the paper, each on by default.
+    gain_compensation, multiband, view_angle, register
+        The extensions beyond the paper, each on by default (``register``: the photos'
+        contributions registered to the front photo's before they are blended, see
+        :mod:`facesdk.registration`).
     low_band_texels
         Of the two-band blend: variations wider than about this many texels are the
         low band, which blends across seams over a wide region; a power of two from 8
@@ -793,7 +846,7 @@ def build_texture(
         A bad size or option, a bad camera, a photo that does not match its camera, no
         photo at all, or a photo whose camera sees nothing of the head.
     """
-    timings = dict.fromkeys(("surface", "sample", "weights", "blend", "fill"), 0.0)
+    timings = dict.fromkeys(("surface", "register", "sample", "weights", "blend", "fill"), 0.0)
     t0 = time.perf_counter()
     check_texture_size(size)
     check_int(low_band_texels, "low_band_texels", TextureError, low=8, high=1024)
@@ -804,6 +857,7 @@ def build_texture(
         ("gain_compensation", gain_compensation),
         ("multiband", multiband),
         ("view_angle", view_angle),
+        ("register", register),
     ):
         check_bool(value, flag, TextureError)
     named = _named_views(views, photos)
@@ -858,6 +912,16 @@ def build_texture(
         timings["weights"] += time.perf_counter() - t2
     gains32 = [gains[k].astype(np.float32) for k in range(n_views)]
 
+    # Registration: where each photo's texels read it, so the photos agree before they
+    # are blended.
+    shifts: list[F32 | None] = [None] * n_views
+    report = None
+    if register and n_views > 1:
+        t1 = time.perf_counter()
+        shifts, report = _register(model, cams, sampler, size, blend_rings, reference)
+        release_free_memory()
+        timings["register"] = time.perf_counter() - t1
+
     # Chunks of texels: each photo's samples, the weights, the source, and the blend's
     # coarse sums (chunks of whole cells) or, without the two bands, the colour itself.
     two_band = multiband and n_views > 1
@@ -883,18 +947,20 @@ def build_texture(
         bary = layout.bary[lo:hi]
         colours: list[F32] = []
         angle_w: list[F32] = []
+        index = layout.index[lo:hi]
         for k, v in enumerate(cams):
-            samples = sampler(v, corners, bary)
+            shift = shifts[k]
+            reads = None if shift is None else registration.shifts_at(shift, index, size)
+            samples = sampler(v, corners, bary, reads)
             colours.append(samples.colour)
             angle_w.append(samples.weight)
             sees_any[k] = sees_any[k] or bool((samples.weight > 0).any())
-        del samples, corners
+        del samples, corners, reads
         t2 = time.perf_counter()
         timings["sample"] += t2 - t1
         weights = _photo_weights(names, layout.region_weights_at(lo, hi), angle_w)
         for k in range(n_views):
             colours[k] *= gains32[k]
-        index = layout.index[lo:hi]
         seen_any = np.any([w > 0 for w in angle_w], axis=0)
         texels = index[seen_any]
         seen.reshape(-1)[texels] = True
@@ -953,4 +1019,4 @@ def build_texture(
     del linear, linear_flat
     timings["fill"] = time.perf_counter() - t4
     timings["total"] = time.perf_counter() - t0
-    return Texture(image, seen, source, tuple(names), gains, iris, timings)
+    return Texture(image, seen, source, tuple(names), gains, iris, timings, report)

@@ -32,7 +32,7 @@ fn size(n: usize, what: &str) -> PyResult<u32> {
 #[pyo3(signature = (
     positions, normals, corners, barycentric, hidden_spheres, rotation, translation,
     focal_px, width, height, depth, depth_scale, photo, *, grazing_cos, full_cos,
-    view_angle, tolerance, photo_origin = (0, 0), photo_size = None
+    view_angle, tolerance, photo_origin = (0, 0), photo_size = None, shifts = None
 ))]
 #[allow(clippy::too_many_arguments)]
 pub(crate) fn sample_texels(
@@ -56,6 +56,7 @@ pub(crate) fn sample_texels(
     tolerance: f32,
     photo_origin: (u32, u32),
     photo_size: Option<(u32, u32)>,
+    shifts: Option<PyReadonlyArray2<'_, f32>>,
 ) -> PyResult<TexelSamples> {
     guarded("sample_texels", || {
         let rot = crate::arrays::rotation(&rotation, "rotation", DOMAIN)?;
@@ -75,6 +76,10 @@ pub(crate) fn sample_texels(
             corners: rows::<u32, 3>(&corners, "corners", DOMAIN)?,
             barycentric: rows::<f32, 2>(&barycentric, "barycentric", DOMAIN)?,
             hidden_spheres: rows::<f32, 4>(&hidden_spheres, "hidden_spheres", DOMAIN)?,
+            shifts: match &shifts {
+                Some(s) => rows::<f32, 2>(s, "shifts", DOMAIN)?,
+                None => &[],
+            },
         };
         let camera = facesdk_render::Camera {
             rotation: rot,

@@ -82,6 +82,10 @@ pub struct Texels<'a> {
     pub barycentric: &'a [[f32; 2]],
     /// Spheres (centre, radius) whose inside no photo sees: the eyeballs.
     pub hidden_spheres: &'a [[f32; 4]],
+    /// Per texel, an offset in the camera's pixels of where its colour is read (the
+    /// texture's registration of one photo to another); empty for none. Whether the
+    /// photo sees the texel, and how squarely, is that of the texel's own point.
+    pub shifts: &'a [[f32; 2]],
 }
 
 /// What one photo says about every texel.
@@ -169,6 +173,13 @@ pub fn sample_texels(
             actual: texels.normals.len(),
         });
     }
+    if !texels.shifts.is_empty() && texels.shifts.len() != n {
+        return Err(RenderError::LengthMismatch {
+            what: "shifts",
+            expected: n,
+            actual: texels.shifts.len(),
+        });
+    }
     facesdk_mesh::check_triangles(texels.corners, texels.positions.len())?;
     check_image("depth map", depth.depth.len(), depth.width, depth.height, 1)?;
     check_image("photo", photo.pixels.len(), photo.width, photo.height, 3)?;
@@ -248,7 +259,8 @@ pub fn sample_texels(
                 } else {
                     1.0
                 };
-                *col = bilinear(photo, table, u * sx, v * sy);
+                let [du, dv] = texels.shifts.get(k).copied().unwrap_or([0.0, 0.0]);
+                *col = bilinear(photo, table, (u + du) * sx, (v + dv) * sy);
             }
         });
     Ok(Samples { colour, weight })
@@ -298,6 +310,7 @@ mod tests {
             corners: &[[0, 1, 2], [0, 1, 2]],
             barycentric: &[[0.3, 0.3], [0.3, 0.3]],
             hidden_spheres: &[],
+            shifts: &[],
         };
         let camera = camera_at_origin();
         let far = vec![f32::INFINITY; 40 * 40];
@@ -349,6 +362,7 @@ mod tests {
             corners: &corners,
             barycentric: &barycentric,
             hidden_spheres: &[],
+            shifts: &[],
         };
         let camera = camera_at_origin();
         let far = vec![f32::INFINITY; 40 * 40];
@@ -392,6 +406,7 @@ mod tests {
             corners: &[[0, 1, 5]],
             barycentric: &[[0.3, 0.3]],
             hidden_spheres: &[],
+            shifts: &[],
         };
         let camera = Camera {
             rotation: Mat3::IDENTITY,
@@ -414,5 +429,60 @@ mod tests {
             sample_texels(&texels, &camera, &depth, &photo, &options),
             Err(RenderError::TriangleIndex(_))
         ));
+        let texels = Texels {
+            corners: &[[0, 1, 2]],
+            shifts: &[[1.0, 0.0], [1.0, 0.0]],
+            ..texels
+        };
+        assert!(matches!(
+            sample_texels(&texels, &camera, &depth, &photo, &options),
+            Err(RenderError::LengthMismatch { what: "shifts", .. })
+        ));
+    }
+
+    #[test]
+    fn a_shift_reads_the_colour_there_and_keeps_the_texels_visibility() {
+        // A photo whose pixels brighten along x; a texel read 10 px to the right takes
+        // the colour of a texel 0.1 to the right (100 px per unit at z = 1), and keeps
+        // its own weight.
+        let positions = [[-0.5, -0.5, 1.0], [0.5, -0.5, 1.0], [0.0, 0.5, 1.0]];
+        let normals = [[0.0, 0.0, -1.0]; 3];
+        let texels = Texels {
+            positions: &positions,
+            normals: &normals,
+            corners: &[[0, 1, 2]],
+            barycentric: &[[0.25, 0.25]],
+            hidden_spheres: &[],
+            shifts: &[[10.0, 0.0]],
+        };
+        let camera = camera_at_origin();
+        let far = vec![f32::INFINITY; 40 * 40];
+        let depth = open_depth(&far);
+        let pixels: Vec<u8> = (0..200u32 * 200)
+            .flat_map(|i| [(i % 200) as u8; 3])
+            .collect();
+        let photo = Photo::whole(&pixels, 200, 200);
+        let shifted = sample_texels(&texels, &camera, &depth, &photo, &OPTIONS).unwrap();
+        let moved = [[-0.4, -0.5, 1.0], [0.6, -0.5, 1.0], [0.1, 0.5, 1.0]];
+        let there = Texels {
+            positions: &moved,
+            shifts: &[],
+            ..texels
+        };
+        let want = sample_texels(&there, &camera, &depth, &photo, &OPTIONS).unwrap();
+        let plain = sample_texels(
+            &Texels {
+                shifts: &[],
+                ..texels
+            },
+            &camera,
+            &depth,
+            &photo,
+            &OPTIONS,
+        )
+        .unwrap();
+        assert!((shifted.colour[0][0] - want.colour[0][0]).abs() < 1e-6);
+        assert!(shifted.colour[0][0] > plain.colour[0][0] + 0.01);
+        assert_eq!(shifted.weight, plain.weight);
     }
 }

@@ -270,6 +270,7 @@ def _build(job: Job, stages: dict[str, float]) -> dict[str, bytes]:
             surface=spec["surface"],
             eyelids=spec["eyelids"],
             irises=spec["irises"],
+            registration=spec["registration"],
             previews=spec["previews"],
             refine=spec["refine"],
             force=spec["force"],
