@@ -153,7 +153,8 @@ def test_shifts_are_read_bilinearly_at_the_texels() -> None:
     shift = np.ascontiguousarray(np.stack([xs, ys], axis=2))
     size = 8
     index = np.arange(size * size)
-    got = registration.shifts_at(shift, index, size).reshape(size, size, 2)
+    got = registration.shifts_at(shift, registration.Reads.of(index, size, 4))
+    got = got.reshape(size, size, 2)
     # Texel (r, c) of the 8-texel texture lies at ((c + 0.5) / 2 − 0.5) of the map.
     want = np.clip((np.arange(size) + 0.5) / 2 - 0.5, 0, 3)
     np.testing.assert_allclose(got[0, :, 0], want, atol=1e-6)

@@ -333,28 +333,36 @@ def _pixel_shifts(
     return np.asarray(cv2.resize(out, (small, small), interpolation=cv2.INTER_AREA), np.float32)
 
 
-def shifts_at(shift: F32, index: NDArray[np.integer], size: int) -> F32:
-    """(n, 2) float32: ``shift`` (a map from :func:`register`) at the texels ``index``
-    of a ``size``-texel texture (bilinear, edges repeated)."""
-    n = len(index)
-    small = shift.shape[0]
-    rows, cols = np.divmod(np.asarray(index, np.int64), size)
-    f = small / size
-    # remap takes maps of fewer than 32767 columns: the texels in rows of 1024.
-    width = 1024
-    padded = -(-n // width) * width
-    mx = np.zeros(padded, np.float32)
-    my = np.zeros(padded, np.float32)
-    mx[:n] = (cols + 0.5) * f - 0.5
-    my[:n] = (rows + 0.5) * f - 0.5
-    out = cv2.remap(
-        shift,
-        mx.reshape(-1, width),
-        my.reshape(-1, width),
-        cv2.INTER_LINEAR,
-        borderMode=cv2.BORDER_REPLICATE,
-    )
-    return np.ascontiguousarray(np.asarray(out, np.float32).reshape(-1, 2)[:n])
+@dataclass(frozen=True, eq=False)
+class Reads:
+    """Where texels of a ``size``-texel texture lie on a shift map of side ``small``,
+    as :func:`shifts_at` reads them (made once per set of texels, read for every
+    photo)."""
+
+    n: int
+    x: F32
+    y: F32
+
+    @classmethod
+    def of(cls, index: NDArray[np.integer], size: int, small: int) -> Reads:
+        n = len(index)
+        rows, cols = np.divmod(np.asarray(index, np.int64), size)
+        f = small / size
+        # remap takes maps of fewer than 32767 columns: the texels in rows of 1024.
+        width = 1024
+        padded = max(1, -(-n // width)) * width
+        x = np.zeros(padded, np.float32)
+        y = np.zeros(padded, np.float32)
+        x[:n] = (cols + 0.5) * f - 0.5
+        y[:n] = (rows + 0.5) * f - 0.5
+        return cls(n, x.reshape(-1, width), y.reshape(-1, width))
 
 
-__all__ = ["AtlasView", "Registration", "ViewRegistration", "register", "shifts_at"]
+def shifts_at(shift: F32, reads: Reads) -> F32:
+    """(n, 2) float32: ``shift`` (a map from :func:`register`) at the texels of
+    ``reads`` (bilinear, edges repeated)."""
+    out = cv2.remap(shift, reads.x, reads.y, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+    return np.ascontiguousarray(np.asarray(out, np.float32).reshape(-1, 2)[: reads.n])
+
+
+__all__ = ["AtlasView", "Reads", "Registration", "ViewRegistration", "register", "shifts_at"]

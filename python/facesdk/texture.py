@@ -159,11 +159,9 @@ def _region_weights(
         np.add.at(value, (faces[:, c], regions), 1.0)
         np.add.at(count, faces[:, c], 1.0)
     value /= np.maximum(count, 1.0)[:, None]
-    edges = np.unique(
-        np.sort(np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]]), axis=1),
-        axis=0,
-    )
-    a, b = edges[:, 0], edges[:, 1]
+    pairs = np.sort(np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]]), axis=1)
+    # Each edge once: unique keys of (lower, higher) corner, far quicker than rows.
+    a, b = np.divmod(np.unique(pairs[:, 0] * np.int64(n) + pairs[:, 1]), np.int64(n))
     degree = np.bincount(a, minlength=n) + np.bincount(b, minlength=n)
     for _ in range(rings):
         acc = value.copy()
@@ -948,14 +946,18 @@ def build_texture(
         colours: list[F32] = []
         angle_w: list[F32] = []
         index = layout.index[lo:hi]
+        shift_side = next((s.shape[0] for s in shifts if s is not None), 0)
+        reads = registration.Reads.of(index, size, shift_side) if shift_side else None
         for k, v in enumerate(cams):
             shift = shifts[k]
-            reads = None if shift is None else registration.shifts_at(shift, index, size)
-            samples = sampler(v, corners, bary, reads)
+            offsets = (
+                None if shift is None or reads is None else registration.shifts_at(shift, reads)
+            )
+            samples = sampler(v, corners, bary, offsets)
             colours.append(samples.colour)
             angle_w.append(samples.weight)
             sees_any[k] = sees_any[k] or bool((samples.weight > 0).any())
-        del samples, corners, reads
+        del samples, corners, reads, offsets
         t2 = time.perf_counter()
         timings["sample"] += t2 - t1
         weights = _photo_weights(names, layout.region_weights_at(lo, hi), angle_w)
