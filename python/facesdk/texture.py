@@ -25,6 +25,10 @@ against the skin as each photo's reconstructed camera saw it):
   the head) and the gutters between UV charts are filled from their neighbours
   (push–pull over an image pyramid), so texture filtering never reaches background.
 - **Eyes.** The iris colour is sampled from the front photo around each pupil.
+- **Registration.** Before the blend, each photo's contribution is registered to the
+  front photo's by dense optical flow on a coarse atlas (:mod:`facesdk.registration`),
+  so skin a few millimetres off the person's does not double features along the seams;
+  each texel then reads that photo at a shifted position.
 
 Photos missing for some regions are a documented fallback: their texels take the
 photos that see them best. A photo whose camera sees nothing of the head, a texture
