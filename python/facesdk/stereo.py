@@ -137,7 +137,7 @@ def _gray(photo: NDArray[np.uint8]) -> NDArray[np.float32]:
     return np.asarray(cv2.GaussianBlur(g.astype(np.float32), (0, 0), 0.8), np.float32)
 
 
-def _sample(image: NDArray[np.float32], xy: Array) -> NDArray[np.float32]:
+def _sample(image: NDArray[np.float32], xy: NDArray[np.floating[Any]]) -> NDArray[np.float32]:
     """Bilinear samples of ``image`` at pixel positions xy (n, 2); NaN off it."""
     import cv2  # noqa: PLC0415
 
@@ -187,6 +187,27 @@ def _seen(
     return out & facing
 
 
+def _patch_pixels(
+    points: Array, normals: Array, patch: Array, offsets: Array, cam: Any
+) -> NDArray[np.float32]:
+    """(m * O * K, 2): where each point's patch (m, K, 3) lies in ``cam``'s image at
+    each offset along its normal. The camera frame is linear in the three parts, so each
+    is turned once and the (m, O, K) positions are sums of them."""
+    rot = np.asarray(cam.rotation, np.float64).T
+    a = (points @ rot + np.asarray(cam.translation, np.float64)).astype(np.float32)
+    b = (normals @ rot).astype(np.float32)
+    c = (patch @ rot).astype(np.float32)
+    q = (
+        a[:, None, None, :]
+        + offsets.astype(np.float32)[None, :, None, None] * b[:, None, None, :]
+        + c[:, None, :, :]
+    ).reshape(-1, 3)
+    uv = q[:, :2] * (np.float32(cam.focal_px) / q[:, 2:3])
+    uv += np.array([cam.width / 2.0, cam.height / 2.0], np.float32)
+    out: NDArray[np.float32] = uv
+    return out
+
+
 def _measure(
     points: Array,
     normals: Array,
@@ -198,8 +219,6 @@ def _measure(
     """Each point's offset along its normal (metres) where the photos that see it agree
     best, and how well they agree there (NaN where fewer than two photos see it, or
     they do not agree clearly)."""
-    from .render import project  # noqa: PLC0415
-
     n = len(points)
     offsets = np.arange(-search_m, search_m + 0.5 * STEP_M, STEP_M)
     # The patch: a square of the tangent plane.
@@ -216,18 +235,13 @@ def _measure(
     # megabytes), then the photos' agreement pair by pair.
     for lo in range(0, n, CHUNK):
         rows = np.arange(lo, min(lo + CHUNK, n))
-        where = (
-            points[rows, None, None, :]
-            + offsets[None, :, None, None] * normals[rows, None, None, :]
-            + patch[rows, None, :, :]
-        )  # (m, O, K, 3)
         samples: list[NDArray[np.float32] | None] = []
         for cam, gray, mask in zip(cams, grays, seen, strict=True):
             k = mask[rows]
             if not k.any():
                 samples.append(None)
                 continue
-            uv, _ = project(where[k].reshape(-1, 3), cam)
+            uv = _patch_pixels(points[rows[k]], normals[rows[k]], patch[rows[k]], offsets, cam)
             vals = _sample(gray, uv).reshape(int(k.sum()), len(offsets), len(gu))
             # Zero mean and unit length per patch: the correlation is then a dot product.
             vals -= vals.mean(axis=2, keepdims=True)
