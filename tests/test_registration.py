@@ -13,8 +13,9 @@ import facesdk
 from facesdk import registration
 from facesdk.errors import TextureError
 from facesdk.eyelids import _control_on_skin, _reattached
+from facesdk.head import REGIONS
 from facesdk.sample import PhotographedSubject, photographed_subject
-from facesdk.texture import Texture, _layout
+from facesdk.texture import Texture, _layout, _region_weights
 
 SIZE = 1024
 
@@ -95,15 +96,24 @@ def test_skin_a_few_mm_off_blends_without_doubling(person: PhotographedSubject) 
         v = sides[side]
         assert v.used, side
         assert v.after < 0.8 * v.before, side
-        # A 2 mm error seen at the sides' slant moves the reads by about a millimetre.
+        # A 2 mm error seen at the sides' slant puts the photos' copies of a spot
+        # about a millimetre apart.
         assert 0.3 < v.median_mm < 2.5, side
-    # The front photo stays as it was: the model's front view still shows it.
+    # Where the front photo alone takes the skin, it stays as it was: the model's
+    # front view shows it there.
     front = next(c for c in person.subject.cameras if c.view == "front")
     shots = [facesdk.render(off.with_texture(t), front) for t in (plain, ours)]
-    inside = (shots[0].rgba[..., 3] == 255) & (shots[0].triangle >= 0)
+    g = off.geometry
+    alone = _region_weights(
+        g.faces.astype(np.int64), off.regions.astype(np.int64), g.n_vertices, 4
+    )[:, REGIONS.index("front")]
+    pure = (alone[g.faces] >= 1.0).all(axis=1)
+    tri = shots[0].triangle
+    inside = (shots[0].rgba[..., 3] == 255) & (tri >= 0) & pure[np.maximum(tri, 0)]
+    assert inside.sum() > 100000
     photo = person.photos["front"][inside].astype(np.float64)
     errors = [np.sqrt(np.mean((s.rgba[..., :3][inside] - photo) ** 2)) for s in shots]
-    assert errors[1] < errors[0] * 1.02
+    assert errors[1] < errors[0] * 1.01
 
 
 def test_the_true_skin_is_left_as_it_is(person: PhotographedSubject) -> None:

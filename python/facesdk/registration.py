@@ -4,27 +4,31 @@ Where the model's skin is a few millimetres off the person's, two photos' rays t
 one texel meet the person's skin at different places: blended, a feature (a brow's
 edge, a freckle, the lips' outline) doubles or blurs along the seam. This step finds,
 on a coarse copy of the texture atlas, where each photo's detail lies against the
-detail of the photos already registered, and moves where that photo's texels read it
-so that they agree. The reference photo (the front one) stays as it is: where it sees
-the skin well the model's front view reproduces it.
+detail of the photos already registered, and moves where their texels read them so
+that they agree. Where a photo is the only one blended (the front photo on most of the
+face, each side photo on its side of the head) its texels read it where they did: the
+model's front view reproduces the front photo there.
 
-For each other photo, in turn (the one that overlaps the registered ones most first):
+Starting from the front photo, each other photo in turn (the one that overlaps the
+registered ones most first):
 
 1. **Detail.** Its colours on the atlas, as brightness, high-passed and scaled by their
    robust spread (so exposure, shading and sharpness matter little), where it sees the
-   skin; the registered photos' detail blended the same way, favouring the photo that
-   sees each texel most squarely.
+   skin; the registered photos' detail (each read where it was moved) blended the same
+   way, favouring the photo that sees each texel most squarely.
 2. **Flow.** Dense optical flow (OpenCV's DIS) from the registered detail to this
    photo's, where both see.
 3. **Trust.** The flow counts where there is detail to follow, where it makes the two
    agree better in the texel's neighbourhood than no move does and leaves them alike
-   there (a local correlation), and where it moves less
-   than :data:`MAX_SHIFT_M` on the skin. What counts is smoothed (a Gaussian,
-   normalized by how much counted nearby) and fades to nothing where nothing counted,
-   so the photo's texels are never torn apart.
-4. **Check.** The move is kept when it makes the photo agree with the registered ones
-   better where it is blended with them; the photo is then registered, and its detail
-   joins the reference for the photos after it.
+   there (a local correlation), and where it moves less than :data:`MAX_SHIFT_M` on the
+   skin. What counts is smoothed (a Gaussian, normalized by how much counted nearby)
+   and fades to nothing where nothing counted, so no photo's texels are torn apart.
+4. **Meeting.** The photo and the registered ones move towards each other, each by the
+   other's share of the blend at the texel: where they weigh the same both go half
+   way, and where one weighs all it stays. Both then show a feature at one place
+   wherever they blend.
+5. **Check.** The moves are kept when the photo then agrees with the registered ones
+   better where they blend; it joins them for the photos after it.
 
 The moves are returned as offsets, in each camera's pixels, of where the texture step
 reads each texel's colour (visibility and weights stay those of the texel's own point).
@@ -53,9 +57,6 @@ DETAIL_SIGMA, WINDOW_SIGMA, FLOW_SIGMA = 4.0, 4.0, 12.0
 #: where the reference's local detail is at least this strong (in units of its robust
 #: spread).
 IMPROVE, MIN_ALIKE, MIN_DETAIL = 0.8, 0.5, 0.5
-#: Into the skin a photo alone shows, its moves fade over this many times the flow's
-#: smoothing width.
-TAPER = 1.0
 #: Where fewer than this share of the texels around counted, the move fades out.
 DENSITY = 0.1
 #: No texel's read moves farther than this on the skin.
@@ -65,8 +66,9 @@ MAX_SHIFT_M = 0.005
 KEEP = 0.98
 #: Fewer texels than this seen by both: not registered.
 MIN_OVERLAP = 2000
-#: The shift maps are kept at this fraction of the atlas's side (they are smooth).
-SHIFT_SCALE = 0.5
+#: The shift maps' side, as a fraction of the atlas's (a coarser map would carry the
+#: blend bands' moves onto skin that one photo alone shows).
+SHIFT_SCALE = 1.0
 
 
 @dataclass(frozen=True)
@@ -74,10 +76,11 @@ class ViewRegistration:
     """How one photo was registered.
 
     ``measured`` texels of the atlas had a flow that counted; ``median_mm`` and
-    ``p95_mm`` are the moves on the skin where the photo is blended with the registered
-    ones; ``before`` and ``after`` are its detail's RMS difference to theirs there
-    (in units of the detail's robust spread), without and with the moves; ``used`` says
-    whether the moves were kept."""
+    ``p95_mm`` are how far apart on the skin the photo and the registered ones showed
+    the same detail, where they blend (each then moved part of the way); ``before`` and
+    ``after`` are its detail's RMS difference to theirs there (in units of the detail's
+    robust spread), without and with the moves; ``used`` says whether the moves were
+    kept."""
 
     view: str
     measured: int
@@ -104,7 +107,7 @@ class Registration:
         for v in self.views:
             if v.used:
                 parts.append(
-                    f"{v.view} moved {v.median_mm:.2f} mm (median, p95 {v.p95_mm:.2f}), "
+                    f"{v.view} {v.median_mm:.2f} mm apart (median, p95 {v.p95_mm:.2f}), "
                     f"difference {v.before:.2f} -> {v.after:.2f}"
                 )
             else:
@@ -181,13 +184,6 @@ def _smoothed(flow: F32, counts: F32, sigma: float, spacing: F32) -> F32:
     return out
 
 
-def _within(inside: NDArray[np.bool_], sigma: float) -> F32:
-    """1 inside, fading to 0 over about ``TAPER * sigma`` texels outside."""
-    inside32 = inside.astype(np.float32)
-    out: F32 = np.maximum(inside32, np.clip(2.0 * _blur(inside32, TAPER * sigma), 0.0, 1.0))
-    return out
-
-
 def _spacing(points: F32, skin: F32) -> F32:
     """The skin's length per texel (metres) at each texel of the atlas; the median
     where a neighbour is off the skin."""
@@ -219,8 +215,8 @@ def register(
     column) at surface ``points``.
 
     Returns, per view, its shift map (``side * SHIFT_SCALE`` square, two channels: the
-    offset in its camera's pixels of where each texel's colour is read; None for the
-    reference and the photos left as they were) and the report."""
+    offset in its camera's pixels of where each texel's colour is read; None for a photo
+    left as it was) and the report."""
     t0 = time.perf_counter()
     scale = side / 1024
     detail_sigma = max(1.0, DETAIL_SIGMA * scale)
@@ -234,30 +230,47 @@ def register(
 
     details: list[F32] = []
     angles: list[F32] = []
+    weights: list[F32] = []
     for v in views:
         grey = np.sqrt(np.clip(v.luminance, 0.0, None)).astype(np.float32)
         seen = _image((v.angle > 0).astype(np.float32), index, side)
         details.append(_detail(_image(grey, index, side), seen, detail_sigma))
         angles.append(_image(v.angle.astype(np.float32), index, side))
-    # The registered photos' detail, blended favouring who sees squarely (angle^4).
-    trust = angles[reference] ** 4
-    ref_sum = details[reference] * trust
-    ref_weight = trust.copy()
-    shifts: list[F32 | None] = [None] * len(views)
+        weights.append(_image(v.weight.astype(np.float32), index, side))
+    # Each photo's move on the atlas: where its texels read it.
+    moves = [np.zeros((side, side, 2), np.float32) for _ in views]
+    registered = [reference]
     reports: list[ViewRegistration] = []
     left = [k for k in range(len(views)) if k != reference]
     dis = cv2.DISOpticalFlow.create(cv2.DISOPTICAL_FLOW_PRESET_MEDIUM)
+    full_trust = float((angles[reference] ** 4).max())
+
+    def composite(moved: Sequence[F32]) -> tuple[F32, F32, F32]:
+        """The registered photos' detail, each read where it is moved to, blended
+        favouring who sees squarely (angle^4); the blend's weight; their photo weight."""
+        total = np.zeros((side, side), np.float32)
+        trust = np.zeros((side, side), np.float32)
+        share = np.zeros((side, side), np.float32)
+        for k in registered:
+            t = angles[k] ** 4
+            total += _warp(details[k], grid, moved[k]) * t
+            trust += t
+            share += weights[k]
+        out = np.where(trust > 1e-6, total / np.maximum(trust, 1e-12), 0.0).astype(np.float32)
+        return out, trust, share
+
     while left:
-        overlaps = [int(((angles[k] > 0) & (ref_weight > 1e-6)).sum()) for k in left]
+        _, trust, _ = composite(moves)
+        overlaps = [int(((angles[k] > 0) & (trust > 1e-6)).sum()) for k in left]
         pick = int(np.argmax(overlaps))
         k = left.pop(pick)
         if overlaps[pick] < MIN_OVERLAP:
             continue
         v = views[k]
-        mine = details[k]
-        both = ((angles[k] > 0) & (ref_weight > 1e-6)).astype(np.float32)
-        ref = np.where(both > 0, ref_sum / np.maximum(ref_weight, 1e-12), 0.0).astype(np.float32)
-        x = mine * both
+        ref, trust, theirs = composite(moves)
+        both = ((angles[k] > 0) & (trust > 1e-6)).astype(np.float32)
+        ref *= both
+        x = details[k] * both
         flow = np.zeros((side, side, 2), np.float32)
         flow = np.asarray(dis.calc(_eight_bit(ref), _eight_bit(x), flow), np.float32)
         moved = _warp(x, grid, flow)
@@ -278,22 +291,27 @@ def register(
             & (length < MAX_SHIFT_M)
         ).astype(np.float32)
         # Less trust where the registered photos see the skin at a slant.
-        counts *= np.clip(ref_weight / np.maximum(trust.max(), 1e-12), 0.0, 1.0) ** 0.25
-        # Moved wholly where it weighs less than the photo alone does (blended with
-        # others, or where others take the skin), less and less into the skin it alone
-        # shows, which keeps what it saw.
-        weight = _image(v.weight.astype(np.float32), index, side)
-        move = (
-            _smoothed(flow, counts, flow_sigma, spacing)
-            * (_within(weight < 0.98, flow_sigma) * skin)[..., None]
-        )
+        counts *= np.clip(trust / max(full_trust, 1e-12), 0.0, 1.0) ** 0.25
+        apart = _smoothed(flow, counts, flow_sigma, spacing) * skin[..., None]
+        # The two meet: each moves towards the other by the other's share of the blend,
+        # so where one is alone (its share 1) it keeps what it saw, and where they
+        # blend both show the skin at one place.
+        mine = weights[k]
+        share = np.where(mine + theirs > 1e-6, mine / np.maximum(mine + theirs, 1e-6), 0.0)
+        share = share.astype(np.float32)[..., None]
+        trial = list(moves)
+        trial[k] = np.asarray(apart * (1.0 - share), np.float32)
+        for j in registered:
+            trial[j] = np.asarray(moves[j] - apart * share, np.float32)
 
-        # Where it is blended with the registered photos, does it agree better?
-        blended = (weight > 0.02) & (weight < 0.98) & (both > 0)
-        after_x = _warp(mine, grid, move) * both
+        # Where it is blended with the registered photos, do they agree better?
+        blended = (mine > 0.02) & (theirs > 0.02) & (both > 0)
+        ref_after, _, _ = composite(trial)
+        x_after = _warp(details[k], grid, trial[k])
         before = float(np.sqrt(np.mean((ref - x)[blended] ** 2))) if blended.any() else 0.0
-        after = float(np.sqrt(np.mean((ref - after_x)[blended] ** 2))) if blended.any() else 0.0
-        mm = np.linalg.norm(move, axis=2)[blended] * spacing[blended] * 1e3
+        diff = (ref_after - x_after)[blended]
+        after = float(np.sqrt(np.mean(diff**2))) if blended.any() else 0.0
+        mm = np.linalg.norm(apart, axis=2)[blended] * spacing[blended] * 1e3
         used = bool(blended.any() and counts.sum() > 0 and after <= KEEP * before)
         reports.append(
             ViewRegistration(
@@ -307,14 +325,12 @@ def register(
             )
         )
         if used:
-            shifts[k] = _pixel_shifts(v, index, side, skin, grid, move)
-            mine = _warp(mine, grid, move)
-            angle = _warp(angles[k], grid, move) * (angles[k] > 0)
-        else:
-            angle = angles[k]
-        t = angle**4
-        ref_sum += mine * t
-        ref_weight += t
+            moves = trial
+        registered.append(k)
+    shifts: list[F32 | None] = [
+        _pixel_shifts(v, index, side, skin, grid, m) if np.any(m) else None
+        for v, m in zip(views, moves, strict=True)
+    ]
     return shifts, Registration(views[reference].name, tuple(reports), time.perf_counter() - t0)
 
 
