@@ -8,6 +8,7 @@ import dataclasses
 from pathlib import Path
 from typing import Any
 
+import cv2
 import numpy as np
 import pytest
 from numpy.typing import NDArray
@@ -116,6 +117,11 @@ def test_the_outlines_find_a_taller_skull(taller: Taller) -> None:
         assert v.iou_after > v.iou_before and v.iou_after > 0.98, v.view
         assert v.after_px < max(0.5 * v.before_px, 0.3), v.view
     assert report.notes == []
+    # The same photos give the same head, whatever state OpenCV's random generators are
+    # in (GrabCut draws from them) and whichever thread segments which photo.
+    cv2.setRNGSeed(987)
+    again = facesdk.adapt(taller.rec, photos=taller.photos)
+    np.testing.assert_array_equal(again.geometry.vertices, fitted.geometry.vertices)
     # No fold: every skin triangle keeps its orientation.
     f = np.asarray(fitted.geometry.faces, np.int64)
 

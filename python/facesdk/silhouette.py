@@ -56,6 +56,8 @@ Mask = NDArray[np.bool_]
 
 #: Longer side, in pixels, at which the photos are segmented and compared.
 WORK_SIDE = 800
+#: The seed of the random generator GrabCut draws from (see :func:`segment`).
+GRABCUT_SEED = 12345
 #: Width of GrabCut's undecided band outside the model's outline, in metres ...
 BAND_M = 0.03
 #: ... and inside it: the person's colours (skin, hair) are learnt from what lies deeper.
@@ -201,6 +203,9 @@ def segment(
     bgr = np.ascontiguousarray(photo[y0:y1, x0:x1, ::-1])
     bg_model = np.zeros((1, 65), np.float64)
     fg_model = np.zeros((1, 65), np.float64)
+    # GrabCut seeds its colour models by k-means from the thread's random generator:
+    # seeded here, the same photo gives the same outline whichever thread runs it.
+    cv2.setRNGSeed(GRABCUT_SEED)
     cv2.grabCut(bgr, crop, (0, 0, 0, 0), bg_model, fg_model, 3, cv2.GC_INIT_WITH_MASK)
     trimap[:] = cv2.GC_BGD
     trimap[y0:y1, x0:x1] = crop
