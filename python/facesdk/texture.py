@@ -355,6 +355,18 @@ def _layout(
     return layout
 
 
+def _model_layout(model: Any, size: int, rings: int) -> _Layout:
+    """The texel layout of ``model``'s skin at ``size`` texels."""
+    g = model.geometry
+    return _layout(
+        np.asarray(g.uvs, np.float32),
+        np.asarray(g.faces, np.uint32),
+        np.asarray(model.regions, np.uint8),
+        size,
+        rings,
+    )
+
+
 # ---------------------------------------------------------------------------------------
 # The low band of the two-band blend
 
@@ -760,14 +772,8 @@ def _register(
     (:mod:`facesdk.registration`) on an atlas of at most :data:`registration.SIDE`
     texels: per photo, where its texels should read it (or None), and the report."""
     g = model.geometry
-    side = min(size, registration.SIDE)
-    lay = _layout(
-        np.asarray(g.uvs, np.float32),
-        np.asarray(g.faces, np.uint32),
-        np.asarray(model.regions, np.uint8),
-        side,
-        rings,
-    )
+    lay = _model_layout(model, min(size, registration.SIDE), rings)
+    side = lay.size
     corners = lay.corner
     bary = lay.bary
     v = np.asarray(g.vertices, np.float32)
@@ -882,13 +888,7 @@ def build_texture(
         del photo
         depth, depth_scale = sampler.depth_map(view)
         cams.append(_View(name, view, part, origin, (w, h), depth, depth_scale))
-    layout = _layout(
-        np.asarray(g.uvs, np.float32),
-        np.asarray(g.faces, np.uint32),
-        np.asarray(model.regions, np.uint8),
-        size,
-        blend_rings,
-    )
+    layout = _model_layout(model, size, blend_rings)
     n = len(layout.index)
     release_free_memory()  # what making the layout freed, in pieces
     timings["surface"] = time.perf_counter() - t0
