@@ -102,7 +102,7 @@ class Registration:
 
     def lines(self) -> list[str]:
         if not self.views:
-            return [f"no photo overlaps the {self.reference} photo enough to register it"]
+            return [f"no photo overlaps the {self.reference} photo on enough texels to register"]
         parts = []
         for v in self.views:
             if v.used:
