@@ -344,10 +344,26 @@ def _smooth_field(
     return out
 
 
+#: The field is evaluated within this many widths of its centres' box; beyond, its
+#: Gaussians are below exp(-12.5), a few millionths of a weight.
+FIELD_REACH = 5.0
+
+
 def _apply(points: Array, centres: Array, w: Array, sigma: float) -> Array:
-    out = np.empty_like(points)
-    for start in range(0, len(points), 8192):  # bounded memory: 8192 × centres
-        out[start : start + 8192] = _kernel(points[start : start + 8192], centres, sigma) @ w
+    """The field of weights ``w`` (:func:`_smooth_field`) at ``points``, in float32
+    (its values are displacements of metres; float32 keeps them to nanometres) and only
+    near its centres."""
+    out = np.zeros_like(points)
+    reach = FIELD_REACH * sigma
+    lo, hi = centres.min(axis=0) - reach, centres.max(axis=0) + reach
+    near = np.flatnonzero(np.all((points >= lo) & (points <= hi), axis=1))
+    c32, w32 = centres.astype(np.float32), w.astype(np.float32)
+    inv = np.float32(-0.5 / (sigma * sigma))
+    for start in range(0, len(near), 8192):  # bounded memory: 8192 × centres
+        rows = near[start : start + 8192]
+        a = points[rows].astype(np.float32)
+        d2 = np.sum(a * a, axis=1)[:, None] + np.sum(c32 * c32, axis=1)[None] - 2.0 * a @ c32.T
+        out[rows] = np.exp(np.maximum(d2, 0.0) * inv) @ w32
     return out
 
 
