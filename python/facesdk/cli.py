@@ -866,8 +866,7 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument(
         "--no-registration",
         action="store_true",
-        help="blend the photos into the texture as they are, not registered to the front "
-        "photo first",
+        help="blend the photos into the texture as they are, not registered to each other first",
     )
     b.add_argument(
         "--overlay",

@@ -297,10 +297,10 @@ def build(
         size (:func:`facesdk.fit_irises`; the generic head's are 12 mm across). The
         report is ``result.model.irises``.
     registration
-        Register each photo's contribution to the texture to the front photo's before
-        they are blended (:mod:`facesdk.registration`), so that skin a few millimetres
-        off the person's does not double features along the seams between photos. The
-        report is ``result.model.texture.registration``.
+        Register the photos' contributions to the texture to each other (the front
+        photo's first) before they are blended (:mod:`facesdk.registration`), so that
+        skin a few millimetres off the person's does not double features along the
+        seams between photos. The report is ``result.model.texture.registration``.
 
     Raises
     ------

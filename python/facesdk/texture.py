@@ -25,10 +25,11 @@ against the skin as each photo's reconstructed camera saw it):
   the head) and the gutters between UV charts are filled from their neighbours
   (push–pull over an image pyramid), so texture filtering never reaches background.
 - **Eyes.** The iris colour is sampled from the front photo around each pupil.
-- **Registration.** Before the blend, each photo's contribution is registered to the
-  front photo's by dense optical flow on a coarse atlas (:mod:`facesdk.registration`),
-  so skin a few millimetres off the person's does not double features along the seams;
-  each texel then reads that photo at a shifted position.
+- **Registration.** Before the blend, the photos' contributions are registered to each
+  other, the front photo's first, by dense optical flow on a coarse atlas
+  (:mod:`facesdk.registration`), so skin a few millimetres off the person's does not
+  double features along the seams; each texel then reads each photo at a shifted
+  position (unshifted where that photo alone takes the skin).
 
 Photos missing for some regions are a documented fallback: their texels take the
 photos that see them best. A photo whose camera sees nothing of the head, a texture
@@ -838,8 +839,8 @@ def build_texture(
         Side of the texture, a power of two from 64 to 8192.
     gain_compensation, multiband, view_angle, register
         The extensions beyond the paper, each on by default (``register``: the photos'
-        contributions registered to the front photo's before they are blended, see
-        :mod:`facesdk.registration`).
+        contributions registered to each other, the front photo's first, before they
+        are blended, see :mod:`facesdk.registration`).
     low_band_texels
         Of the two-band blend: variations wider than about this many texels are the
         low band, which blends across seams over a wide region; a power of two from 8
