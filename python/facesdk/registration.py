@@ -66,9 +66,6 @@ MAX_SHIFT_M = 0.005
 KEEP = 0.98
 #: Fewer texels than this seen by both: not registered.
 MIN_OVERLAP = 2000
-#: The shift maps' side, as a fraction of the atlas's (a coarser map would carry the
-#: blend bands' moves onto skin that one photo alone shows).
-SHIFT_SCALE = 1.0
 
 
 @dataclass(frozen=True)
@@ -214,9 +211,10 @@ def register(
     before it, on a ``side``-texel atlas whose skin texels are ``index`` (row * side +
     column) at surface ``points``.
 
-    Returns, per view, its shift map (``side * SHIFT_SCALE`` square, two channels: the
-    offset in its camera's pixels of where each texel's colour is read; None for a photo
-    left as it was) and the report."""
+    Returns, per view, its shift map (``side`` square, two channels: the offset in its
+    camera's pixels of where each texel's colour is read; None for a photo left as it
+    was) and the report. The maps keep the atlas's own resolution: a coarser one would
+    carry the blend bands' moves onto skin that one photo alone shows."""
     t0 = time.perf_counter()
     scale = side / 1024
     detail_sigma = max(1.0, DETAIL_SIGMA * scale)
@@ -260,14 +258,13 @@ def register(
         return out, trust, share
 
     while left:
-        _, trust, _ = composite(moves)
+        ref, trust, theirs = composite(moves)
         overlaps = [int(((angles[k] > 0) & (trust > 1e-6)).sum()) for k in left]
         pick = int(np.argmax(overlaps))
         k = left.pop(pick)
         if overlaps[pick] < MIN_OVERLAP:
             continue
         v = views[k]
-        ref, trust, theirs = composite(moves)
         both = ((angles[k] > 0) & (trust > 1e-6)).astype(np.float32)
         ref *= both
         x = details[k] * both
@@ -339,14 +336,12 @@ def _pixel_shifts(
 ) -> F32:
     """The atlas moves as offsets of the camera's pixels: where the texel ``move`` away
     projects, less where the texel itself does (none where that leaves the skin)."""
-    pixels = np.nan_to_num(np.asarray(view.pixels, np.float32), nan=0.0)
-    px = _masked_blur(_image(pixels, index, side), skin, 2.0)
-    px = np.where(skin[..., None] > 0, _image(pixels, index, side), px)
+    pixels = _image(np.nan_to_num(np.asarray(view.pixels, np.float32), nan=0.0), index, side)
+    px = np.where(skin[..., None] > 0, pixels, _masked_blur(pixels, skin, 2.0))
     there = _warp(px, grid, move)
     on_skin = _warp(skin, grid, move) > 0.999
-    out = np.where(on_skin[..., None], there - px, 0.0).astype(np.float32)
-    small = max(1, round(side * SHIFT_SCALE))
-    return np.asarray(cv2.resize(out, (small, small), interpolation=cv2.INTER_AREA), np.float32)
+    out: F32 = np.where(on_skin[..., None], there - px, 0.0).astype(np.float32)
+    return out
 
 
 @dataclass(frozen=True, eq=False)
