@@ -793,6 +793,13 @@ def mirror(models: Models) -> Mirror:
 
 
 _FLIP_X = np.diag([-1.0, 1.0, 1.0])
+#: The shapes whose lids are untangled at the corners (the ones that shut an eye). The
+#: untangling stops after a fixed number of iterations, before it has converged (run to
+#: convergence, the two eyes agree to 0.002 degrees, but that takes ten times as long),
+#: and where it stops depends on the float32 rounding of the symmetric head's two sides:
+#: its two eyes' corners then differ by up to 0.16 mm.
+UNTANGLED = ("eyeBlinkLeft", "eyeBlinkRight")
+MIRROR_UNTANGLED_MM = 0.3
 MIRROR_CASES = [*PAIRS, *((n, n) for n in SELF_MIRRORED)]
 
 
@@ -806,8 +813,10 @@ def test_mirrored_pairs_mirror_on_the_control_mesh_and_the_parts(
     ms = morphs_of(model)
     a = 1000.0 * ms.control[ms.index(left)].astype(np.float64)
     b = 1000.0 * ms.control[ms.index(right)].astype(np.float64)
-    # Measured: 1e-6 mm (float32 rounding; jawOpen moves the chin 44 mm).
-    assert np.linalg.norm(b - a[mirror.control] @ _FLIP_X, axis=1).max() < 1e-3
+    # Measured: 1e-6 mm (float32 rounding; jawOpen moves the chin 44 mm); the blinks,
+    # whose corners are untangled, 0.16 mm (see MIRROR_UNTANGLED_MM).
+    bound = MIRROR_UNTANGLED_MM if left in UNTANGLED else 1e-3
+    assert np.linalg.norm(b - a[mirror.control] @ _FLIP_X, axis=1).max() < bound
     for name, (other, mine, theirs) in mirror.parts.items():
         pa = 1000.0 * ms.parts[other][0][ms.index(left)].astype(np.float64)
         pb = 1000.0 * ms.parts[name][0][ms.index(right)].astype(np.float64)
@@ -834,24 +843,24 @@ def test_mirrored_pairs_mirror_on_the_skin(
         return
     err = np.linalg.norm(b - a, axis=1)
     rel = math.sqrt(np.mean(err[moving] ** 2) / np.mean(np.sum(b[moving] ** 2, axis=1)))
-    # Measured: at most 0.0002 % (mouthPress), 0.01 µm (float32 rounding).
-    assert rel < 1e-3 and err.max() < 5e-3, (rel, err.max())
+    # Measured: at most 0.0002 % (mouthPress), 0.01 µm (float32 rounding); the blinks
+    # 0.13 % and 0.16 mm at an eye's corner.
+    if left in UNTANGLED:
+        assert rel < 3e-3 and err.max() < MIRROR_UNTANGLED_MM, (rel, err.max())
+    else:
+        assert rel < 1e-3 and err.max() < 5e-3, (rel, err.max())
 
 
 # --------------------------------------------------------------------------- folds and lips
 
 #: Targets whose skin folds over at weight 1 on at least one face: (worst turn of a
 #: triangle's normal over the four faces, how many triangles turn > 90 degrees, where).
-FLIPS_MEASURED = {
-    # A shut eye's folds are at its corners (the canthi), where the opening the lids
-    # close narrows to nothing within a few degrees of azimuth and the skin there
-    # shears; the skin behind the eyeballs, which nothing sees, is not counted. The
-    # shapes that only narrow or widen an eye (squints, eyeWide, eyeLookDown, the
-    # emotions) fold nothing: see ``shuts`` in facesdk/expressions/evaluate.py.
-    "eyeBlinkLeft": "168-178 deg, 29-46 triangles at the eye's corners",
-    "eyeBlinkRight": "171-175 deg, 23-40 triangles at the eye's corners",
-    "blink": "171-178 deg, 53-86 triangles at the eyes' corners",
-}
+FLIPS_MEASURED: dict[str, str] = {}
+# A shut eye's corners (the canthi), where the opening the lids close narrows to nothing
+# within a few degrees of azimuth, folded 23-46 triangles an eye over (168-178 degrees)
+# before the lids' turn there was untangled (``Untangling`` in
+# facesdk/expressions/evaluate.py); the skin behind the eyeballs, which nothing sees,
+# is not counted. Measured since: at most 76-86 degrees (blink).
 #: A triangle folds over when its normal turns past 90 degrees; no shape turns skin that
 #: far by design (the jaw turns 28 degrees, a closing lid about its opening's 60). The
 #: shapes that fold nothing turn at most 82 degrees (mouthSmileRight).
@@ -900,6 +909,33 @@ def test_no_skin_triangle_folds_over_at_weight_one(models: Models, name: str) ->
         turn = seen_turns(model, skin_delta(model, _pose({name: 1.0})))
         worst[who] = (round(float(turn.max()), 1), int((turn > FOLD_DEGREES).sum()))
     assert all(n == 0 for _, n in worst.values()), worst
+
+
+@pytest.mark.parametrize("who", FACES)
+def test_the_untangling_changes_a_shut_eye_only_toward_its_corners(
+    models: Models, who: str
+) -> None:
+    """A shut eye's lids keep their own turn in the middle of the eye; the untangling
+    changes it only toward the corners, by at most a few millimetres, and the skin
+    stands off the eyeball by at most its bound there."""
+    from facesdk.expressions.evaluate import UNTANGLING, _Context
+
+    model = models(who)
+    ctx = _Context(model, default_library())
+    for name, eye in (("eyeBlinkLeft", "left"), ("eyeBlinkRight", "right")):
+        ((geo, own),) = ctx._shut_turns(default_library().shapes[name]).values()
+        turned, lifted = ctx._untangled(eye, geo, own)
+        k = len(ctx.control)
+        change = ctx._lid_turn(geo, turned, k, lifted) - ctx._lid_turn(geo, own, k)
+        mm = np.linalg.norm(change[geo.near], axis=1) / ctx.frame.unit
+        seen = geo.rho >= ctx.lid_profile(eye).radius_mm - UNTANGLING.hidden_mm
+        moved = seen & (mm > 0.1)
+        # Measured: 66-137 such nodes an eye, none nearer the eye's middle than 0.6 of
+        # the way to a corner; at most 1.7-4.8 mm; lifts up to the bound.
+        assert moved.sum() > 20, (name, moved.sum())
+        assert np.abs(geo.across[moved]).min() > 0.5, (name, np.abs(geo.across[moved]).min())
+        assert mm[seen].max() < 6.0, (name, mm[seen].max())
+        assert 0.0 <= lifted.min() and lifted.max() <= UNTANGLING.max_lift_mm + 1e-9
 
 
 @pytest.mark.parametrize("name", ["eyeSquintLeft", "eyeSquintRight"])
@@ -1056,8 +1092,9 @@ def creased(straddling: float, interior: float) -> bool:
 
 CREASES_MEASURED = {
     "eyeBlinkLeft": (
-        "p99 143 deg across control edges vs 0.8 deg inside: the lid is not smoothed "
-        "(it turns over the eyeball piecewise linearly) and its corners fold"
+        "p99 138 deg across control edges vs 0.8 deg inside: the lid is not smoothed "
+        "(it turns over the eyeball piecewise linearly, and the skin between its margins "
+        "folds away behind the eyeball)"
     ),
 }
 
@@ -1170,32 +1207,27 @@ def _clip_frames(model: facesdk.FaceModel, name: str) -> Iterator[Array]:
         yield skin_delta(model, {t: w[k] for t, w in weights.items()})
 
 
-#: Each clip's worst frame at 30 frames a second on seed 1: the worst turn of a skin
-#: triangle's normal and how many turn > 90 degrees (its blink's lids and its emotion's
-#: lid shapes; see the fold test).
+#: The clips whose frames at 30 frames a second fold skin on seed 1: the frame, the
+#: worst turn of a skin triangle's normal and how many turn > 90 degrees. Only a frame of
+#: the blink folds (the next test), where the blink, part way shut, meets the emotion's
+#: own lid shapes (its squint): the blink's lids are untangled alone. Before that, every
+#: clip folded 4-7 frames, up to 80 triangles (fear, surprise and sadness among them).
 CLIP_FOLDS_MEASURED = {
-    # Only the blink's frames fold (the next test): the first, and how many fold.
-    "joy": "frame 30: 170 deg, 15 triangles; 5 frames fold, at most 55 triangles",
-    "sadness": "frame 38: 91 deg, 1 triangle; 7 frames fold, at most 74 triangles",
-    "anger": "frame 25: 111 deg, 2 triangles; 5 frames fold, at most 79 triangles",
-    "fear": "frame 43: 173 deg, 22 triangles; 4 frames fold, at most 80 triangles",
-    "disgust": "frame 28: 109 deg, 2 triangles; 5 frames fold, at most 53 triangles",
-    "surprise": "frame 38: 176 deg, 65 triangles; 4 frames fold, at most 78 triangles",
+    "joy": "frame 31: 108 deg, 4 triangles; 1 frame folds",
+    "anger": "frame 27: 101 deg, 6 triangles; 1 frame folds",
+    "disgust": "frame 30: 109 deg, 4 triangles; 1 frame folds",
 }
 
 
-@pytest.mark.parametrize(
-    "name",
-    [
-        pytest.param(
-            n,
-            marks=pytest.mark.xfail(
-                strict=True, reason=f"the {n} clip folds skin over: {CLIP_FOLDS_MEASURED[n]}"
-            ),
-        )
-        for n in EMOTIONS
-    ],
-)
+def _clip_fold_case(name: str) -> Any:
+    measured = CLIP_FOLDS_MEASURED.get(name)
+    if measured is None:
+        return pytest.param(name)
+    reason = f"the {name} clip folds skin over: {measured}"
+    return pytest.param(name, marks=pytest.mark.xfail(strict=True, reason=reason))
+
+
+@pytest.mark.parametrize("name", [_clip_fold_case(n) for n in EMOTIONS])
 def test_clip_frames_fold_no_skin(models: Models, name: str) -> None:
     model = models("seed1")
     for k, d in enumerate(_clip_frames(model, name)):

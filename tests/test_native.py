@@ -198,3 +198,64 @@ def test_the_morph_builder_makes_each_target_as_the_deformation_does() -> None:
             att.triangle, att.weights, att.distance, v, f, none2, skin_faces, none2, none2,
             iterations=3, strength=1.5,
         )  # fmt: skip
+
+
+def _lid_strip(overtaking: float) -> tuple[np.ndarray, ...]:
+    """A 6 x 6 grid of nodes 13 mm from an eyeball's centre, 4 degrees apart, turning
+    down about the x axis; row 3 turns ``overtaking`` degrees, the others 2."""
+    rows, cols = np.meshgrid(np.arange(6), np.arange(6), indexing="ij")
+    az, el = np.radians((cols - 2.5) * 4.0).ravel(), np.radians((rows - 2.5) * 4.0).ravel()
+    rel = 13.0 * np.stack([np.cos(el) * np.sin(az), np.sin(el), np.cos(el) * np.cos(az)], 1)
+    k = np.array([1.0, 0.0, 0.0])
+    cross = np.cross(k, rel)
+    along = (rel @ k)[:, None] * k
+    turns = np.where(rows.ravel() == 3, overtaking, 2.0)
+    a = (rows[:5, :5] * 6 + cols[:5, :5]).ravel()
+    faces = np.concatenate([np.stack([a, a + 1, a + 7], 1), np.stack([a, a + 7, a + 6], 1)])
+    return rel, cross, along, np.zeros(36, bool), faces.astype(np.uint32), turns
+
+
+_UNTANGLE = {
+    "min_area": 0.05,
+    "min_cos": 0.26,
+    "stiffness": 1e5,
+    "lift_cost": 25.0,
+    "max_lift": 1.5,
+    "iterations": 500,
+}
+
+
+def test_untangle_lids_unfolds_a_row_that_overtakes_the_one_below() -> None:
+    rel, cross, along, ball, faces, turns = _lid_strip(14.0)
+    weights = np.ones(36)
+    weights[:6] = 0.0  # the bottom row keeps its turn
+    out, lifts, short, folded = _core.untangle_lids(
+        rel, cross, along, ball, faces, turns, weights, **_UNTANGLE
+    )
+    assert folded == 0 and out.dtype == np.float64 and out.shape == (36,)
+    assert np.array_equal(out[:6], turns[:6])
+    assert np.all((lifts >= 0.0) & (lifts <= 1.5))
+    # Row 3 still turns farther than the rows two below and above it.
+    by_row = out.reshape(6, 6).mean(axis=1)
+    assert by_row[3] > by_row[1] and by_row[3] > by_row[5], by_row
+    # Unfolded turns come back as they are.
+    calm = _lid_strip(2.0)
+    same, no_lift, _, _ = _core.untangle_lids(*calm, np.ones(36), **_UNTANGLE)
+    np.testing.assert_allclose(same, calm[5], atol=1e-9)
+    assert np.abs(no_lift).max() < 1e-9
+
+
+def test_untangle_lids_rejects_bad_arrays() -> None:
+    rel, cross, along, ball, faces, turns = _lid_strip(14.0)
+    with pytest.raises(AdaptationError, match="turns: expected 36 entries, got 35"):
+        _core.untangle_lids(rel, cross, along, ball, faces, turns[1:], np.ones(36), **_UNTANGLE)
+    bad = faces.copy()
+    bad[0, 0] = 99
+    with pytest.raises(AdaptationError, match="refers to vertex 99"):
+        _core.untangle_lids(rel, cross, along, ball, bad, turns, np.ones(36), **_UNTANGLE)
+    nan = turns.copy()
+    nan[5] = np.nan
+    with pytest.raises(AdaptationError, match="non-finite"):
+        _core.untangle_lids(rel, cross, along, ball, faces, nan, np.ones(36), **_UNTANGLE)
+    with pytest.raises(AdaptationError, match="shape"):
+        _core.untangle_lids(rel[:, :2].copy(), cross, along, ball, faces, turns, np.ones(36), **_UNTANGLE)

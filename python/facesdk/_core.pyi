@@ -363,6 +363,26 @@ def mix_rows(bases: list[_F32], mix: _F32) -> list[_F32]:
     """For each basis (T, n_i, 3), its weighted sums (W, n_i, 3) by ``mix`` (W, T), in
     parallel."""
 
+def untangle_lids(
+    rel: _F64,
+    cross: _F64,
+    along: _F64,
+    on_ball: NDArray[np.bool_],
+    faces: _U32,
+    turns: _F64,
+    weights: _F64,
+    *,
+    min_area: float,
+    min_cos: float,
+    stiffness: float,
+    lift_cost: float,
+    max_lift: float,
+    iterations: int,
+) -> tuple[_F64, _F64, int, int]:
+    """A shut eye's control-node turns kept from folding its corners: the turns
+    (degrees), the lifts (mm), and how many triangles still turn past the bound and
+    how many over."""
+
 def global_fit(generic: _F64, person: _F64) -> GlobalFitResult:
     """§2.2 from the five feature points (r1, r2, f1, f2, b) of each head."""
 

@@ -46,6 +46,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(rig::deform, m)?)?;
     m.add_function(wrap_pyfunction!(rig::global_fit, m)?)?;
     m.add_function(wrap_pyfunction!(rig::mix_rows, m)?)?;
+    m.add_function(wrap_pyfunction!(rig::untangle_lids, m)?)?;
     m.add_function(wrap_pyfunction!(render::render_mesh, m)?)?;
     m.add_function(wrap_pyfunction!(render::srgb8_to_linear, m)?)?;
     m.add_function(wrap_pyfunction!(render::linear_to_srgb8, m)?)?;

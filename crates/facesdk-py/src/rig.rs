@@ -624,3 +624,60 @@ pub(crate) fn mix_rows<'py>(
         Ok(out)
     })
 }
+
+/// A shut eye's control-node turns kept from folding its corners
+/// (`facesdk_rig::untangle_lids`): the turns (degrees), the lifts (mm), and how many
+/// triangles still turn past the bound and how many over.
+#[pyfunction]
+#[pyo3(signature = (rel, cross, along, on_ball, faces, turns, weights, *, min_area, min_cos, stiffness, lift_cost, max_lift, iterations))]
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn untangle_lids<'py>(
+    py: Python<'py>,
+    rel: PyReadonlyArray2<'py, f64>,
+    cross: PyReadonlyArray2<'py, f64>,
+    along: PyReadonlyArray2<'py, f64>,
+    on_ball: PyReadonlyArray1<'py, bool>,
+    faces: PyReadonlyArray2<'py, u32>,
+    turns: PyReadonlyArray1<'py, f64>,
+    weights: PyReadonlyArray1<'py, f64>,
+    min_area: f64,
+    min_cos: f64,
+    stiffness: f64,
+    lift_cost: f64,
+    max_lift: f64,
+    iterations: usize,
+) -> PyResult<(
+    Bound<'py, PyArray1<f64>>,
+    Bound<'py, PyArray1<f64>>,
+    usize,
+    usize,
+)> {
+    guarded("untangle_lids", || {
+        let nodes = facesdk_rig::LidNodes {
+            rel: rows::<f64, 3>(&rel, "rel", DOMAIN)?,
+            cross: rows::<f64, 3>(&cross, "cross", DOMAIN)?,
+            along: rows::<f64, 3>(&along, "along", DOMAIN)?,
+            on_ball: elements(&on_ball, "on_ball", DOMAIN)?,
+        };
+        let f = rows::<u32, 3>(&faces, "faces", DOMAIN)?;
+        let t = elements(&turns, "turns", DOMAIN)?;
+        let w = elements(&weights, "weights", DOMAIN)?;
+        let settings = facesdk_rig::Untangling {
+            min_area,
+            min_cos,
+            stiffness,
+            lift_cost,
+            max_lift,
+            iterations,
+        };
+        let out = py
+            .detach(|| facesdk_rig::untangle_lids(&nodes, f, t, w, &settings))
+            .raise()?;
+        Ok((
+            Array1::from(out.turns).into_pyarray(py),
+            Array1::from(out.lifts).into_pyarray(py),
+            out.short,
+            out.folded,
+        ))
+    })
+}

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping, Sequence
+from concurrent.futures import Executor, Future, ThreadPoolExecutor
 from dataclasses import dataclass
 from functools import cached_property
 from typing import Any
@@ -57,6 +58,60 @@ CORNER_FADE_DEG = 30.0
 #: A shape whose lids of one eye close at least this fraction of its opening together
 #: shuts that eye (see :func:`shuts`).
 SHUT_CLOSURE = 0.95
+
+
+@dataclass(frozen=True)
+class Untangling:
+    """How a shut eye's lids are kept from folding the skin at its corners (see
+    :meth:`_Context._untangled` and ``facesdk_rig::untangle_lids``).
+
+    At the corners the opening narrows to nothing within a few millimetres, faster
+    than the control mesh is fine, so the lids' turn alone folds 23-46 control
+    triangles an eye over on the test faces. The turn is changed there as little as it
+    must be, and the skin may stand off the eyeball a little, so that no triangle's
+    normal turns past ``turn_deg`` or its area (along its first normal) shrinks below
+    ``min_area`` of its own.
+
+    Attributes
+    ----------
+    turn_deg, min_area : float
+        The bounds each triangle keeps.
+    stiffness : float
+        The weight of a triangle's shortfall (squared, as a fraction of its area)
+        against a node's change (squared degrees).
+    lift_cost : float
+        The cost of a squared millimetre of standing off, against a squared degree.
+    max_lift_mm : float
+        The farthest a node stands off for it.
+    iterations : int
+        L-BFGS iterations.
+    risk_deg : float
+        Only the triangles the lids' own turn turns past this, and ``rings`` rings of
+        nodes around them, take part; the rest keep the lids' turn.
+    rings : int
+    rim_deg, rim_weight : float
+        The lids' rims (the skin off the eyeball within ``rim_deg`` of elevation of a
+        margin) change ``rim_weight`` times as dearly, so the margins still meet.
+    hidden_mm : float
+        Skin this far and more inside the eyeball's sphere is hidden (the eyeball's
+        mesh lies a little inside its sphere, so skin just inside it still shows): its
+        triangles may fold.
+    """
+
+    turn_deg: float = 75.0
+    min_area: float = 0.05
+    stiffness: float = 1e5
+    lift_cost: float = 25.0
+    max_lift_mm: float = 1.5
+    iterations: int = 300
+    risk_deg: float = 60.0
+    rings: int = 2
+    rim_deg: float = 8.0
+    rim_weight: float = 1000.0
+    hidden_mm: float = 0.1
+
+
+UNTANGLING = Untangling()
 
 
 def shuts(shape: Shape, eye: str) -> bool:
@@ -242,6 +297,7 @@ class _Context:
         }
         self.eyes = {n: np.asarray(m.vertices, np.float64) for n, m in model.eyes.items()}
         self._shapes: dict[str, tuple[Array, dict[str, Array]]] = {}
+        self._pending: dict[tuple[str, str], Future[tuple[Array, Array]]] = {}
         self._lid_points: dict[tuple[str, int], tuple[Array, _LidGeometry | None]] = {}
 
     @cached_property
@@ -408,14 +464,18 @@ class _Context:
         return geo
 
     def _lid_field(self, lid: Lid, points: Array, shut: bool, tilt: float = 0.0) -> Array:
+        """Displacement of points by a lid's turn about its eyeball's centre (see
+        :meth:`_lid_angles`)."""
+        geo = self._lid_geometry(lid.eye, points)
+        if geo is None:
+            return np.zeros_like(points)
+        return self._lid_turn(geo, self._lid_angles(lid, geo, shut, tilt), len(points))
+
+    def _lid_angles(self, lid: Lid, geo: _LidGeometry, shut: bool, tilt: float = 0.0) -> Array:
         """Displacement of points by a lid's turn about its eyeball's centre, as part
         of a shape that shuts the eye or not (see :func:`shuts`); with ``tilt`` (only
         where the eye is not shut), the lid closes by ``lid.close + tilt`` at the outer
         corner and ``lid.close − tilt`` at the inner, linearly between."""
-        out = np.zeros_like(points)
-        geo = self._lid_geometry(lid.eye, points)
-        if geo is None:
-            return out
         rho, reach, on_ball, m = geo.rho, geo.reach, geo.on_ball, geo.m
         upper = lid.which == "upper"
         beyond = geo.beyond_upper if upper else geo.beyond_lower
@@ -442,7 +502,16 @@ class _Context:
             in_band = np.where(on_ball, near, near * reach)
         w = np.where(geo.band, in_band, np.where(beyond, reach, 0.0)) * geo.fade
         close = lid.close + (tilt * geo.across if tilt and not shut else 0.0)
-        angles = sign * close * geo.opening * w
+        out: Array = sign * close * geo.opening * w
+        return out
+
+    def _lid_turn(
+        self, geo: _LidGeometry, angles: Array, n: int, extra_mm: Array | float = 0.0
+    ) -> Array:
+        """Displacement of ``n`` points, of which ``geo.near`` turn by ``angles``
+        (degrees; positive: down) along their meridians of the eyeball."""
+        out = np.zeros((n, 3))
+        rho, on_ball = geo.rho, geo.on_ball
         # Each point turns along its own meridian of the eyeball, so its elevation
         # changes by exactly the angle, at the eye's corners as in its middle.
         rel = geo.rel
@@ -455,11 +524,93 @@ class _Context:
         # closed lid stands out over the cornea (2-3 mm in front of the sclera's
         # sphere, which this eyeball does not have). Hidden skin stays behind.
         half = np.radians(np.abs(angles)) / 2.0
-        lift_mm = np.where(on_ball, 0.0, 2.0 * rho * (1.0 - np.cos(half)))
+        lift_mm = np.where(on_ball, 0.0, 2.0 * rho * (1.0 - np.cos(half))) + extra_mm
         moved = rel + turn
         outward = moved / np.maximum(np.linalg.norm(moved, axis=1, keepdims=True), 1e-12)
         out[geo.near] = turn + outward * (lift_mm * self.frame.unit)[:, None]
         return out
+
+    def _untangled(self, eye: str, geo: _LidGeometry, angles: Array) -> tuple[Array, Array]:
+        """The turns ``angles`` (degrees) of the control nodes ``geo.near`` of a shut
+        eye, changed as little as they must be so that no control triangle near it
+        folds (see :class:`Untangling`), and how much farther off the eyeball each node
+        then stands (mm)."""
+        u = UNTANGLING
+        n = len(geo.near)
+        prof = self.lid_profile(eye)
+        local = np.full(len(self.control), -1, np.int64)
+        local[geo.near] = np.arange(n)
+        faces = local[np.asarray(self.model.control_faces, np.int64)]
+        faces = faces[(faces >= 0).all(axis=1)]
+        hidden = geo.rho < prof.radius_mm - u.hidden_mm
+        faces = faces[~hidden[faces].all(axis=1)]
+        unit = self.frame.unit
+        rel = geo.rel / unit
+        start = np.asarray(angles, np.float64)
+        # The triangles the lids' own turn brings near turning over, and a few rings of
+        # nodes around them, make the problem.
+        moved = rel + _rotate_each(geo.rel, geo.cross, geo.along, start) / unit
+
+        def normals(p: Array) -> Array:
+            out: Array = np.cross(p[faces[:, 1]] - p[faces[:, 0]], p[faces[:, 2]] - p[faces[:, 0]])
+            return out
+
+        n0, n1 = normals(rel), normals(moved)
+        cos = np.sum(n0 * n1, axis=1) / np.maximum(
+            np.linalg.norm(n0, axis=1) * np.linalg.norm(n1, axis=1), 1e-30
+        )
+        free = np.zeros(n, bool)
+        free[faces[cos < math.cos(math.radians(u.risk_deg))].ravel()] = True
+        if not free.any():
+            return start, np.zeros(n)
+        for _ in range(u.rings):
+            free[faces[free[faces].any(axis=1)].ravel()] = True
+        touched = free[faces].any(axis=1)
+        sub = np.unique(faces[touched])
+        # In an order that does not depend on the side (the eye's own frame, mirrored
+        # for the right eye), so that mirror-image eyes make the same problem.
+        key = np.round(
+            self.frame.local(self.control[geo.near][sub], prof.centre)
+            * [1.0 if eye == "left" else -1.0, 1.0, 1.0],
+            4,
+        )
+        sub = sub[np.lexsort((key[:, 0], key[:, 1], key[:, 2]))]
+        at_sub = np.full(n, -1, np.int64)
+        at_sub[sub] = np.arange(len(sub))
+        tri = at_sub[faces[touched]]
+        first = np.argmin(tri, axis=1)
+        tri = np.stack([tri[np.arange(len(tri)), (first + k) % 3] for k in range(3)], axis=1)
+        by = np.sort(tri, axis=1)
+        tri = tri[np.lexsort((by[:, 2], by[:, 1], by[:, 0]))]
+        # The lids' rims change dearly, so the margins still meet.
+        az, el, _ = self._spherical(self.control[geo.near], prof.centre)
+        upper, lower, _ = prof.at(az)
+        rim = (
+            ~geo.on_ball
+            & ~geo.band
+            & ((np.abs(el - upper) < u.rim_deg) | (np.abs(el - lower) < u.rim_deg))
+        )
+        weights = np.where(free, np.where(rim, u.rim_weight, 1.0), 0.0)
+        turns, lifts, _, _ = _core.untangle_lids(
+            np.ascontiguousarray(rel[sub]),
+            np.ascontiguousarray(geo.cross[sub] / unit),
+            np.ascontiguousarray(geo.along[sub] / unit),
+            np.ascontiguousarray(geo.on_ball[sub]),
+            np.ascontiguousarray(tri, np.uint32),
+            np.ascontiguousarray(start[sub]),
+            np.ascontiguousarray(weights[sub]),
+            min_area=u.min_area,
+            min_cos=math.cos(math.radians(u.turn_deg)),
+            stiffness=u.stiffness,
+            lift_cost=u.lift_cost,
+            max_lift=u.max_lift_mm,
+            iterations=u.iterations,
+        )
+        out = start.copy()
+        out[sub] = turns
+        lifted = np.zeros(n)
+        lifted[sub] = lifts
+        return out, lifted
 
     def _gaze(self, gaze: Gaze) -> dict[str, Array]:
         centre, _ = self.frame.eye(gaze.eye)
@@ -502,7 +653,8 @@ class _Context:
         parts: dict[str, Array] = {}
         for m in shape.movers:
             if isinstance(m, Lid):
-                control += self._lid_field(m, self.control, shuts(shape, m.eye))
+                if not shuts(shape, m.eye):
+                    control += self._lid_field(m, self.control, False)
             elif isinstance(m, Oppose):
                 other, _ = self.shape(self.library.shapes[m.shape])
                 control -= self.frame.weight(m.region, self.control, self.forced)[:, None] * other
@@ -516,10 +668,43 @@ class _Context:
                     if name in self.parts:
                         d = self._field(m, self.parts[name], self.part_forced[name], None)
                         parts[name] = parts.get(name, 0.0) + d
+        for eye, (geo, angles) in self._shut_turns(shape).items():
+            pending = self._pending.pop((shape.name, eye), None)
+            turned, lifted = (
+                pending.result() if pending is not None else self._untangled(eye, geo, angles)
+            )
+            control += self._lid_turn(geo, turned, len(self.control), lifted)
         if shape.contact:
             control = self._in_contact(control)
         self._shapes[shape.name] = (control, parts)
         return control, parts
+
+    def _shut_turns(self, shape: Shape) -> dict[str, tuple[_LidGeometry, Array]]:
+        """For each eye ``shape`` shuts, its control nodes' geometry and the turn
+        (degrees) its lids give them together: the lids turn each node along the same
+        meridian, so their turns add."""
+        out: dict[str, tuple[_LidGeometry, Array]] = {}
+        for m in shape.movers:
+            if isinstance(m, Lid) and shuts(shape, m.eye):
+                geo = self._lid_geometry(m.eye, self.control)
+                if geo is not None:
+                    angles = self._lid_angles(m, geo, True)
+                    if m.eye in out:
+                        angles = angles + out[m.eye][1]
+                    out[m.eye] = (geo, angles)
+        return out
+
+    def untangle_ahead(self, shapes: Sequence[Shape], pool: Executor) -> None:
+        """Start the untangling (:meth:`_untangled`) of the eyes ``shapes`` shut on
+        ``pool``, so that it runs (natively, without the interpreter's lock) while
+        other shapes are evaluated; :meth:`shape` takes the result."""
+        for shape in shapes:
+            if shape.name in self._shapes:
+                continue
+            for eye, (geo, angles) in self._shut_turns(shape).items():
+                key = (shape.name, eye)
+                if key not in self._pending:
+                    self._pending[key] = pool.submit(self._untangled, eye, geo, angles)
 
     def _in_contact(self, control: Array) -> Array:
         """Where the shape would push one lip's edge through the other's (measured at
@@ -630,7 +815,27 @@ def morph_set(
     # The basis shapes the targets need, each deformed once; a recipe is the weighted
     # sum of its shapes' targets, as a viewer blending them would show it.
     basis = list(dict.fromkeys(s for w in recipes.values() for s, x in w.items() if x))
+    # The shapes that shut an eye come last: their lids are untangled on another thread
+    # while the others are evaluated.
+    shutting = [
+        n for n in basis if any(shuts(lib.shapes[n], eye) for eye in ("right", "left"))
+    ]
+    basis = [n for n in basis if n not in shutting] + shutting
     ctx = _Context(model, lib)
+    with ThreadPoolExecutor(max_workers=1) as pool:
+        ctx.untangle_ahead([lib.shapes[n] for n in shutting], pool)
+        return _morph_set(model, ctx, lib, wanted, recipes, basis, smoothing)
+
+
+def _morph_set(
+    model: Any,
+    ctx: _Context,
+    lib: Library,
+    wanted: tuple[str, ...],
+    recipes: dict[str, dict[str, float]],
+    basis: list[str],
+    smoothing: tuple[int, float],
+) -> MorphSet:
     att = model.attachment
     normal_welds, smooth_welds = _skin_welds(model)
     builder = _core.MorphBuilder(
