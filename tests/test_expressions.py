@@ -935,7 +935,7 @@ def test_the_untangling_changes_a_shut_eye_only_toward_its_corners(
         assert moved.sum() > 20, (name, moved.sum())
         assert np.abs(geo.across[moved]).min() > 0.5, (name, np.abs(geo.across[moved]).min())
         assert mm[seen].max() < 6.0, (name, mm[seen].max())
-        assert 0.0 <= lifted.min() and lifted.max() <= UNTANGLING.max_lift_mm + 1e-9
+        assert lifted.min() >= 0.0 and lifted.max() <= UNTANGLING.max_lift_mm + 1e-9
 
 
 @pytest.mark.parametrize("name", ["eyeSquintLeft", "eyeSquintRight"])

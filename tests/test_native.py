@@ -229,7 +229,7 @@ def test_untangle_lids_unfolds_a_row_that_overtakes_the_one_below() -> None:
     rel, cross, along, ball, faces, turns = _lid_strip(14.0)
     weights = np.ones(36)
     weights[:6] = 0.0  # the bottom row keeps its turn
-    out, lifts, short, folded = _core.untangle_lids(
+    out, lifts, _, folded = _core.untangle_lids(
         rel, cross, along, ball, faces, turns, weights, **_UNTANGLE
     )
     assert folded == 0 and out.dtype == np.float64 and out.shape == (36,)
@@ -258,4 +258,5 @@ def test_untangle_lids_rejects_bad_arrays() -> None:
     with pytest.raises(AdaptationError, match="non-finite"):
         _core.untangle_lids(rel, cross, along, ball, faces, nan, np.ones(36), **_UNTANGLE)
     with pytest.raises(AdaptationError, match="shape"):
-        _core.untangle_lids(rel[:, :2].copy(), cross, along, ball, faces, turns, np.ones(36), **_UNTANGLE)
+        flat = rel[:, :2].copy()
+        _core.untangle_lids(flat, cross, along, ball, faces, turns, np.ones(36), **_UNTANGLE)

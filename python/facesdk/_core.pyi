@@ -44,6 +44,7 @@ __all__ = [
     "sample_texels",
     "simplify_mesh",
     "srgb8_to_linear",
+    "untangle_lids",
     "write_glb",
 ]
 

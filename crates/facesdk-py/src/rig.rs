@@ -625,6 +625,14 @@ pub(crate) fn mix_rows<'py>(
     })
 }
 
+/// The turns, the lifts, and the counts of short and folded triangles.
+type Untangled<'py> = (
+    Bound<'py, PyArray1<f64>>,
+    Bound<'py, PyArray1<f64>>,
+    usize,
+    usize,
+);
+
 /// A shut eye's control-node turns kept from folding its corners
 /// (`facesdk_rig::untangle_lids`): the turns (degrees), the lifts (mm), and how many
 /// triangles still turn past the bound and how many over.
@@ -646,12 +654,7 @@ pub(crate) fn untangle_lids<'py>(
     lift_cost: f64,
     max_lift: f64,
     iterations: usize,
-) -> PyResult<(
-    Bound<'py, PyArray1<f64>>,
-    Bound<'py, PyArray1<f64>>,
-    usize,
-    usize,
-)> {
+) -> PyResult<Untangled<'py>> {
     guarded("untangle_lids", || {
         let nodes = facesdk_rig::LidNodes {
             rel: rows::<f64, 3>(&rel, "rel", DOMAIN)?,

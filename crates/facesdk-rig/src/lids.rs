@@ -133,14 +133,14 @@ fn lbfgs(x: &mut [f64], iterations: usize, mut f: impl FnMut(&[f64], &mut [f64])
             d.iter_mut().zip(s).for_each(|(di, si)| *di += (a - b) * si);
         }
         let mut slope = dot(&g, &d);
-        if !(slope < 0.0) {
+        if slope >= 0.0 || slope.is_nan() {
             // Not a descent direction: start the memory again from steepest descent.
             s_mem.clear();
             y_mem.clear();
             let m = g.iter().fold(0.0_f64, |m, x| m.max(x.abs())).max(1e-12);
             d = g.iter().map(|x| -x / m).collect();
             slope = dot(&g, &d);
-            if !(slope < 0.0) {
+            if slope >= 0.0 || slope.is_nan() {
                 return;
             }
         }
@@ -381,16 +381,17 @@ pub fn untangle_lids(
 mod tests {
     use super::*;
 
-    /// A strip of nodes on a 12 mm eyeball in front of it, turned about the x axis.
-    fn strip(
-        turns: impl Fn(f64, f64) -> f64,
-    ) -> (
+    /// Positions, cross and along vectors, triangles and turns of a test strip.
+    type Strip = (
         Vec<[f64; 3]>,
         Vec<[f64; 3]>,
         Vec<[f64; 3]>,
         Vec<[u32; 3]>,
         Vec<f64>,
-    ) {
+    );
+
+    /// A strip of nodes on a 12 mm eyeball in front of it, turned about the x axis.
+    fn strip(turns: impl Fn(f64, f64) -> f64) -> Strip {
         let (mut rel, mut cross, mut along, mut turn) = (vec![], vec![], vec![], vec![]);
         let k = DVec3::X;
         for row in 0..6 {

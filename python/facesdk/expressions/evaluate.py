@@ -476,7 +476,7 @@ class _Context:
         of a shape that shuts the eye or not (see :func:`shuts`); with ``tilt`` (only
         where the eye is not shut), the lid closes by ``lid.close + tilt`` at the outer
         corner and ``lid.close − tilt`` at the inner, linearly between."""
-        rho, reach, on_ball, m = geo.rho, geo.reach, geo.on_ball, geo.m
+        reach, on_ball, m = geo.reach, geo.on_ball, geo.m
         upper = lid.which == "upper"
         beyond = geo.beyond_upper if upper else geo.beyond_lower
         sign = 1.0 if upper else -1.0
@@ -817,9 +817,7 @@ def morph_set(
     basis = list(dict.fromkeys(s for w in recipes.values() for s, x in w.items() if x))
     # The shapes that shut an eye come last: their lids are untangled on another thread
     # while the others are evaluated.
-    shutting = [
-        n for n in basis if any(shuts(lib.shapes[n], eye) for eye in ("right", "left"))
-    ]
+    shutting = [n for n in basis if any(shuts(lib.shapes[n], eye) for eye in ("right", "left"))]
     basis = [n for n in basis if n not in shutting] + shutting
     ctx = _Context(model, lib)
     with ThreadPoolExecutor(max_workers=1) as pool:
