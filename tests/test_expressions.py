@@ -628,8 +628,9 @@ def test_blink_closes_both_lids_seen_from_the_front(models: Models, who: str) ->
     model = models(who)
     for side in ("left", "right"):
         # Measured: on the synthetic people no eyeball pixel shows (from above and below:
-        # at most 1 pixel, 0.125 mm); on the scan a sliver at each inner corner, 10
-        # pixels and 0.375 mm tall on the left, 13 pixels and 0.375 mm on the right.
+        # at most 1 pixel, 0.125 mm); on the scan a sliver at each inner corner, 2
+        # pixels and 0.125 mm tall on the left, 12 pixels and 0.5 mm on the right (10
+        # and 13 pixels, 0.375 mm, before the lids were untangled at the corners).
         shut, count, gap = lids_shut(model, side, {"blink": 1.0})
         assert shut, (side, count, gap)
 
