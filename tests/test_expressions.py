@@ -894,12 +894,18 @@ def seen_turns(model: facesdk.FaceModel, delta: Array) -> Array:
     return turn
 
 
-def _flip_case(name: str) -> Any:
-    measured = FLIPS_MEASURED.get(name)
-    if measured is None:
+def _measured_case(name: str, measured: Mapping[str, str], what: str) -> Any:
+    """``name`` as a test case, a strict expected failure (``what``: the reason, with
+    ``{name}`` and ``{measured}``) where ``measured`` has it."""
+    found = measured.get(name)
+    if found is None:
         return pytest.param(name)
-    reason = f"{name} at weight 1 folds skin over: {measured}"
+    reason = what.format(name=name, measured=found)
     return pytest.param(name, marks=pytest.mark.xfail(strict=True, reason=reason))
+
+
+def _flip_case(name: str) -> Any:
+    return _measured_case(name, FLIPS_MEASURED, "{name} at weight 1 folds skin over: {measured}")
 
 
 @pytest.mark.parametrize("name", [_flip_case(n) for n in ALL_TARGETS])
@@ -1221,11 +1227,7 @@ CLIP_FOLDS_MEASURED = {
 
 
 def _clip_fold_case(name: str) -> Any:
-    measured = CLIP_FOLDS_MEASURED.get(name)
-    if measured is None:
-        return pytest.param(name)
-    reason = f"the {name} clip folds skin over: {measured}"
-    return pytest.param(name, marks=pytest.mark.xfail(strict=True, reason=reason))
+    return _measured_case(name, CLIP_FOLDS_MEASURED, "the {name} clip folds skin over: {measured}")
 
 
 @pytest.mark.parametrize("name", [_clip_fold_case(n) for n in EMOTIONS])

@@ -262,16 +262,19 @@ pub fn untangle_lids(
     let mut p = vec![DVec3::ZERO; n];
     let mut dp = vec![DVec3::ZERO; n];
     let mut u = vec![DVec3::ZERO; n];
-    for i in 0..n {
-        [p[i], dp[i], u[i]] = placed(
+    let node_at = |i: usize, turn: f64, lift: f64| {
+        placed(
             rel[i],
             cross[i],
             along[i],
             rho[i],
             nodes.on_ball[i],
-            turn[i],
-            0.0,
-        );
+            turn,
+            lift,
+        )
+    };
+    for i in 0..n {
+        [p[i], dp[i], u[i]] = node_at(i, turn[i], 0.0);
     }
     let mut g_turn = vec![0.0; n];
     let mut g_lift = vec![0.0; n];
@@ -283,15 +286,7 @@ pub fn untangle_lids(
             lift[i] = x[k + j] / lift_scale[j];
         }
         for &i in &free {
-            [p[i], dp[i], u[i]] = placed(
-                rel[i],
-                cross[i],
-                along[i],
-                rho[i],
-                nodes.on_ball[i],
-                turn[i],
-                lift[i],
-            );
+            [p[i], dp[i], u[i]] = node_at(i, turn[i], lift[i]);
         }
         for &i in &free {
             g_turn[i] = 0.0;
