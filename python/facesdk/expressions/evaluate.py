@@ -472,8 +472,9 @@ class _Context:
         return self._lid_turn(geo, self._lid_angles(lid, geo, shut, tilt), len(points))
 
     def _lid_angles(self, lid: Lid, geo: _LidGeometry, shut: bool, tilt: float = 0.0) -> Array:
-        """Displacement of points by a lid's turn about its eyeball's centre, as part
-        of a shape that shuts the eye or not (see :func:`shuts`); with ``tilt`` (only
+        """How far (degrees, positive: down) a lid turns each of ``geo``'s points about
+        its eyeball's centre, as part of a shape that shuts the eye or not (see
+        :func:`shuts`; :meth:`_lid_turn` turns them); with ``tilt`` (only
         where the eye is not shut), the lid closes by ``lid.close + tilt`` at the outer
         corner and ``lid.close − tilt`` at the inner, linearly between."""
         reach, on_ball, m = geo.reach, geo.on_ball, geo.m
