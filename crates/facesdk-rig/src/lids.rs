@@ -340,19 +340,7 @@ pub fn untangle_lids(
         lift[i] = (x[k + j] / lift_scale[j]).clamp(0.0, s.max_lift);
     }
     let (mut short, mut folded) = (0, 0);
-    let at: Vec<DVec3> = (0..n)
-        .map(|i| {
-            placed(
-                rel[i],
-                cross[i],
-                along[i],
-                rho[i],
-                nodes.on_ball[i],
-                turn[i],
-                lift[i],
-            )[0]
-        })
-        .collect();
+    let at: Vec<DVec3> = (0..n).map(|i| node_at(i, turn[i], lift[i])[0]).collect();
     for (f, n0, a0) in &tris {
         let [i, j, l] = *f;
         let nrm = (at[j] - at[i]).cross(at[l] - at[i]);

@@ -235,7 +235,8 @@ class _LidGeometry:
     the eye's centre (``rel``, model units; ``rho``, mm), the parts of ``rel`` across
     and along the axis its meridian turns about (``cross``, ``along``: see
     :func:`_rotate_each`), the opening and corner fade at their azimuths, where they lie
-    against the margins (``m``: 0 at the lower margin, 1 at the upper), their reach
+    against the margins (``m``: 0 at the lower margin, 1 at the upper; ``margin_deg``:
+    how far in elevation from the nearer one), their reach
     weight, and where they lie across the eye (``across``: −1 at the inner corner, 1 at
     the outer, held beyond them)."""
 
@@ -250,6 +251,7 @@ class _LidGeometry:
     beyond_upper: NDArray[np.bool_]
     beyond_lower: NDArray[np.bool_]
     on_ball: NDArray[np.bool_]
+    margin_deg: Array
     m: Array
     reach: Array
     across: Array
@@ -454,6 +456,7 @@ class _Context:
                 beyond_upper=el >= bu,
                 beyond_lower=el <= bl,
                 on_ball=rho < prof.radius_mm,
+                margin_deg=np.minimum(np.abs(el - bu), np.abs(el - bl)),
                 m=np.where(opening > 0, (el - bl) / np.maximum(opening, 1e-9), 0.0),
                 # The lid's own skin, on the eyeball, turns fully; skin farther out
                 # (toward the brow, the temple, the cheek) less and less, stretching
@@ -584,13 +587,7 @@ class _Context:
         by = np.sort(tri, axis=1)
         tri = tri[np.lexsort((by[:, 2], by[:, 1], by[:, 0]))]
         # The lids' rims change dearly, so the margins still meet.
-        az, el, _ = self._spherical(self.control[geo.near], prof.centre)
-        upper, lower, _ = prof.at(az)
-        rim = (
-            ~geo.on_ball
-            & ~geo.band
-            & ((np.abs(el - upper) < u.rim_deg) | (np.abs(el - lower) < u.rim_deg))
-        )
+        rim = ~geo.on_ball & ~geo.band & (geo.margin_deg < u.rim_deg)
         weights = np.where(free, np.where(rim, u.rim_weight, 1.0), 0.0)
         turns, lifts, _, _ = _core.untangle_lids(
             np.ascontiguousarray(rel[sub]),
